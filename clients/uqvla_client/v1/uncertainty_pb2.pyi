@@ -1,0 +1,473 @@
+from google.protobuf.internal import containers as _containers
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class Tensor(_message.Message):
+    __slots__ = ("dtype", "shape", "data")
+    DTYPE_FIELD_NUMBER: _ClassVar[int]
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    dtype: str
+    shape: _containers.RepeatedScalarFieldContainer[int]
+    data: bytes
+    def __init__(self, dtype: _Optional[str] = ..., shape: _Optional[_Iterable[int]] = ..., data: _Optional[bytes] = ...) -> None: ...
+
+class Observation(_message.Message):
+    __slots__ = ("images", "state", "instruction", "features", "task_id", "episode_id", "step")
+    class ImagesEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: Tensor
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[_Union[Tensor, _Mapping]] = ...) -> None: ...
+    IMAGES_FIELD_NUMBER: _ClassVar[int]
+    STATE_FIELD_NUMBER: _ClassVar[int]
+    INSTRUCTION_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    STEP_FIELD_NUMBER: _ClassVar[int]
+    images: _containers.MessageMap[str, Tensor]
+    state: Tensor
+    instruction: str
+    features: Tensor
+    task_id: str
+    episode_id: str
+    step: int
+    def __init__(self, images: _Optional[_Mapping[str, Tensor]] = ..., state: _Optional[_Union[Tensor, _Mapping]] = ..., instruction: _Optional[str] = ..., features: _Optional[_Union[Tensor, _Mapping]] = ..., task_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ...) -> None: ...
+
+class SamplingOptions(_message.Message):
+    __slots__ = ("seed", "has_seed", "num_samples", "num_steps", "noise_mode", "estimators")
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    HAS_SEED_FIELD_NUMBER: _ClassVar[int]
+    NUM_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    NUM_STEPS_FIELD_NUMBER: _ClassVar[int]
+    NOISE_MODE_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATORS_FIELD_NUMBER: _ClassVar[int]
+    seed: int
+    has_seed: bool
+    num_samples: int
+    num_steps: int
+    noise_mode: str
+    estimators: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, seed: _Optional[int] = ..., has_seed: _Optional[bool] = ..., num_samples: _Optional[int] = ..., num_steps: _Optional[int] = ..., noise_mode: _Optional[str] = ..., estimators: _Optional[_Iterable[str]] = ...) -> None: ...
+
+class Timings(_message.Message):
+    __slots__ = ("queue_ms", "compute_ms", "total_ms", "batch_size")
+    QUEUE_MS_FIELD_NUMBER: _ClassVar[int]
+    COMPUTE_MS_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_MS_FIELD_NUMBER: _ClassVar[int]
+    BATCH_SIZE_FIELD_NUMBER: _ClassVar[int]
+    queue_ms: float
+    compute_ms: float
+    total_ms: float
+    batch_size: int
+    def __init__(self, queue_ms: _Optional[float] = ..., compute_ms: _Optional[float] = ..., total_ms: _Optional[float] = ..., batch_size: _Optional[int] = ...) -> None: ...
+
+class Alarm(_message.Message):
+    __slots__ = ("triggered", "threshold", "windowed_score", "calibrated")
+    TRIGGERED_FIELD_NUMBER: _ClassVar[int]
+    THRESHOLD_FIELD_NUMBER: _ClassVar[int]
+    WINDOWED_SCORE_FIELD_NUMBER: _ClassVar[int]
+    CALIBRATED_FIELD_NUMBER: _ClassVar[int]
+    triggered: bool
+    threshold: float
+    windowed_score: float
+    calibrated: bool
+    def __init__(self, triggered: _Optional[bool] = ..., threshold: _Optional[float] = ..., windowed_score: _Optional[float] = ..., calibrated: _Optional[bool] = ...) -> None: ...
+
+class ActRequest(_message.Message):
+    __slots__ = ("observation", "options")
+    OBSERVATION_FIELD_NUMBER: _ClassVar[int]
+    OPTIONS_FIELD_NUMBER: _ClassVar[int]
+    observation: Observation
+    options: SamplingOptions
+    def __init__(self, observation: _Optional[_Union[Observation, _Mapping]] = ..., options: _Optional[_Union[SamplingOptions, _Mapping]] = ...) -> None: ...
+
+class ActResponse(_message.Message):
+    __slots__ = ("actions", "vfd", "scores", "alarm", "timings", "ensemble_version")
+    class ScoresEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    ACTIONS_FIELD_NUMBER: _ClassVar[int]
+    VFD_FIELD_NUMBER: _ClassVar[int]
+    SCORES_FIELD_NUMBER: _ClassVar[int]
+    ALARM_FIELD_NUMBER: _ClassVar[int]
+    TIMINGS_FIELD_NUMBER: _ClassVar[int]
+    ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    actions: Tensor
+    vfd: float
+    scores: _containers.ScalarMap[str, float]
+    alarm: Alarm
+    timings: Timings
+    ensemble_version: str
+    def __init__(self, actions: _Optional[_Union[Tensor, _Mapping]] = ..., vfd: _Optional[float] = ..., scores: _Optional[_Mapping[str, float]] = ..., alarm: _Optional[_Union[Alarm, _Mapping]] = ..., timings: _Optional[_Union[Timings, _Mapping]] = ..., ensemble_version: _Optional[str] = ...) -> None: ...
+
+class ScoreRequest(_message.Message):
+    __slots__ = ("observations", "options")
+    OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    OPTIONS_FIELD_NUMBER: _ClassVar[int]
+    observations: _containers.RepeatedCompositeFieldContainer[Observation]
+    options: SamplingOptions
+    def __init__(self, observations: _Optional[_Iterable[_Union[Observation, _Mapping]]] = ..., options: _Optional[_Union[SamplingOptions, _Mapping]] = ...) -> None: ...
+
+class ScoreRow(_message.Message):
+    __slots__ = ("scores",)
+    class ScoresEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    SCORES_FIELD_NUMBER: _ClassVar[int]
+    scores: _containers.ScalarMap[str, float]
+    def __init__(self, scores: _Optional[_Mapping[str, float]] = ...) -> None: ...
+
+class ScoreResponse(_message.Message):
+    __slots__ = ("rows", "timings", "ensemble_version")
+    ROWS_FIELD_NUMBER: _ClassVar[int]
+    TIMINGS_FIELD_NUMBER: _ClassVar[int]
+    ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    rows: _containers.RepeatedCompositeFieldContainer[ScoreRow]
+    timings: Timings
+    ensemble_version: str
+    def __init__(self, rows: _Optional[_Iterable[_Union[ScoreRow, _Mapping]]] = ..., timings: _Optional[_Union[Timings, _Mapping]] = ..., ensemble_version: _Optional[str] = ...) -> None: ...
+
+class Candidate(_message.Message):
+    __slots__ = ("candidate_id", "task_id", "observation", "init_state_id")
+    CANDIDATE_ID_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATION_FIELD_NUMBER: _ClassVar[int]
+    INIT_STATE_ID_FIELD_NUMBER: _ClassVar[int]
+    candidate_id: str
+    task_id: str
+    observation: Observation
+    init_state_id: str
+    def __init__(self, candidate_id: _Optional[str] = ..., task_id: _Optional[str] = ..., observation: _Optional[_Union[Observation, _Mapping]] = ..., init_state_id: _Optional[str] = ...) -> None: ...
+
+class RegisterPoolRequest(_message.Message):
+    __slots__ = ("pool_id", "candidates", "task_instructions")
+    class TaskInstructionsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: str
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[str] = ...) -> None: ...
+    POOL_ID_FIELD_NUMBER: _ClassVar[int]
+    CANDIDATES_FIELD_NUMBER: _ClassVar[int]
+    TASK_INSTRUCTIONS_FIELD_NUMBER: _ClassVar[int]
+    pool_id: str
+    candidates: _containers.RepeatedCompositeFieldContainer[Candidate]
+    task_instructions: _containers.ScalarMap[str, str]
+    def __init__(self, pool_id: _Optional[str] = ..., candidates: _Optional[_Iterable[_Union[Candidate, _Mapping]]] = ..., task_instructions: _Optional[_Mapping[str, str]] = ...) -> None: ...
+
+class PoolInfo(_message.Message):
+    __slots__ = ("pool_id", "num_candidates", "task_ids", "created_at")
+    POOL_ID_FIELD_NUMBER: _ClassVar[int]
+    NUM_CANDIDATES_FIELD_NUMBER: _ClassVar[int]
+    TASK_IDS_FIELD_NUMBER: _ClassVar[int]
+    CREATED_AT_FIELD_NUMBER: _ClassVar[int]
+    pool_id: str
+    num_candidates: int
+    task_ids: _containers.RepeatedScalarFieldContainer[str]
+    created_at: str
+    def __init__(self, pool_id: _Optional[str] = ..., num_candidates: _Optional[int] = ..., task_ids: _Optional[_Iterable[str]] = ..., created_at: _Optional[str] = ...) -> None: ...
+
+class GetPoolRequest(_message.Message):
+    __slots__ = ("pool_id",)
+    POOL_ID_FIELD_NUMBER: _ClassVar[int]
+    pool_id: str
+    def __init__(self, pool_id: _Optional[str] = ...) -> None: ...
+
+class ListPoolsRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ListPoolsResponse(_message.Message):
+    __slots__ = ("pools",)
+    POOLS_FIELD_NUMBER: _ClassVar[int]
+    pools: _containers.RepeatedCompositeFieldContainer[PoolInfo]
+    def __init__(self, pools: _Optional[_Iterable[_Union[PoolInfo, _Mapping]]] = ...) -> None: ...
+
+class SelectQueriesRequest(_message.Message):
+    __slots__ = ("pool_id", "n", "tau", "seed", "strategy", "estimator", "exclude_previous", "exclude_candidate_ids", "commit", "options")
+    POOL_ID_FIELD_NUMBER: _ClassVar[int]
+    N_FIELD_NUMBER: _ClassVar[int]
+    TAU_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    STRATEGY_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATOR_FIELD_NUMBER: _ClassVar[int]
+    EXCLUDE_PREVIOUS_FIELD_NUMBER: _ClassVar[int]
+    EXCLUDE_CANDIDATE_IDS_FIELD_NUMBER: _ClassVar[int]
+    COMMIT_FIELD_NUMBER: _ClassVar[int]
+    OPTIONS_FIELD_NUMBER: _ClassVar[int]
+    pool_id: str
+    n: int
+    tau: float
+    seed: int
+    strategy: str
+    estimator: str
+    exclude_previous: bool
+    exclude_candidate_ids: _containers.RepeatedScalarFieldContainer[str]
+    commit: bool
+    options: SamplingOptions
+    def __init__(self, pool_id: _Optional[str] = ..., n: _Optional[int] = ..., tau: _Optional[float] = ..., seed: _Optional[int] = ..., strategy: _Optional[str] = ..., estimator: _Optional[str] = ..., exclude_previous: _Optional[bool] = ..., exclude_candidate_ids: _Optional[_Iterable[str]] = ..., commit: _Optional[bool] = ..., options: _Optional[_Union[SamplingOptions, _Mapping]] = ...) -> None: ...
+
+class Query(_message.Message):
+    __slots__ = ("query_id", "task_id", "candidate_id", "init_state_id", "score", "status", "instruction")
+    QUERY_ID_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    CANDIDATE_ID_FIELD_NUMBER: _ClassVar[int]
+    INIT_STATE_ID_FIELD_NUMBER: _ClassVar[int]
+    SCORE_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    INSTRUCTION_FIELD_NUMBER: _ClassVar[int]
+    query_id: str
+    task_id: str
+    candidate_id: str
+    init_state_id: str
+    score: float
+    status: str
+    instruction: str
+    def __init__(self, query_id: _Optional[str] = ..., task_id: _Optional[str] = ..., candidate_id: _Optional[str] = ..., init_state_id: _Optional[str] = ..., score: _Optional[float] = ..., status: _Optional[str] = ..., instruction: _Optional[str] = ...) -> None: ...
+
+class SelectQueriesResponse(_message.Message):
+    __slots__ = ("batch_id", "queries", "task_scores", "task_weights", "ensemble_version", "scores_cached")
+    class TaskScoresEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    class TaskWeightsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    BATCH_ID_FIELD_NUMBER: _ClassVar[int]
+    QUERIES_FIELD_NUMBER: _ClassVar[int]
+    TASK_SCORES_FIELD_NUMBER: _ClassVar[int]
+    TASK_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SCORES_CACHED_FIELD_NUMBER: _ClassVar[int]
+    batch_id: str
+    queries: _containers.RepeatedCompositeFieldContainer[Query]
+    task_scores: _containers.ScalarMap[str, float]
+    task_weights: _containers.ScalarMap[str, float]
+    ensemble_version: str
+    scores_cached: bool
+    def __init__(self, batch_id: _Optional[str] = ..., queries: _Optional[_Iterable[_Union[Query, _Mapping]]] = ..., task_scores: _Optional[_Mapping[str, float]] = ..., task_weights: _Optional[_Mapping[str, float]] = ..., ensemble_version: _Optional[str] = ..., scores_cached: _Optional[bool] = ...) -> None: ...
+
+class ListQueriesRequest(_message.Message):
+    __slots__ = ("status", "pool_id")
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    POOL_ID_FIELD_NUMBER: _ClassVar[int]
+    status: str
+    pool_id: str
+    def __init__(self, status: _Optional[str] = ..., pool_id: _Optional[str] = ...) -> None: ...
+
+class ListQueriesResponse(_message.Message):
+    __slots__ = ("queries",)
+    QUERIES_FIELD_NUMBER: _ClassVar[int]
+    queries: _containers.RepeatedCompositeFieldContainer[Query]
+    def __init__(self, queries: _Optional[_Iterable[_Union[Query, _Mapping]]] = ...) -> None: ...
+
+class MarkQueryRecordedRequest(_message.Message):
+    __slots__ = ("query_id", "episode_ref")
+    QUERY_ID_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_REF_FIELD_NUMBER: _ClassVar[int]
+    query_id: str
+    episode_ref: str
+    def __init__(self, query_id: _Optional[str] = ..., episode_ref: _Optional[str] = ...) -> None: ...
+
+class EpisodeRequest(_message.Message):
+    __slots__ = ("episode_id",)
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    episode_id: str
+    def __init__(self, episode_id: _Optional[str] = ...) -> None: ...
+
+class CloseEpisodeRequest(_message.Message):
+    __slots__ = ("episode_id", "success", "task_id")
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    episode_id: str
+    success: bool
+    task_id: str
+    def __init__(self, episode_id: _Optional[str] = ..., success: _Optional[bool] = ..., task_id: _Optional[str] = ...) -> None: ...
+
+class Decision(_message.Message):
+    __slots__ = ("step", "vfd", "scores", "alarm", "created_at")
+    class ScoresEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    STEP_FIELD_NUMBER: _ClassVar[int]
+    VFD_FIELD_NUMBER: _ClassVar[int]
+    SCORES_FIELD_NUMBER: _ClassVar[int]
+    ALARM_FIELD_NUMBER: _ClassVar[int]
+    CREATED_AT_FIELD_NUMBER: _ClassVar[int]
+    step: int
+    vfd: float
+    scores: _containers.ScalarMap[str, float]
+    alarm: bool
+    created_at: str
+    def __init__(self, step: _Optional[int] = ..., vfd: _Optional[float] = ..., scores: _Optional[_Mapping[str, float]] = ..., alarm: _Optional[bool] = ..., created_at: _Optional[str] = ...) -> None: ...
+
+class Episode(_message.Message):
+    __slots__ = ("episode_id", "task_id", "status", "success", "decisions", "ensemble_version")
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    DECISIONS_FIELD_NUMBER: _ClassVar[int]
+    ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    episode_id: str
+    task_id: str
+    status: str
+    success: bool
+    decisions: _containers.RepeatedCompositeFieldContainer[Decision]
+    ensemble_version: str
+    def __init__(self, episode_id: _Optional[str] = ..., task_id: _Optional[str] = ..., status: _Optional[str] = ..., success: _Optional[bool] = ..., decisions: _Optional[_Iterable[_Union[Decision, _Mapping]]] = ..., ensemble_version: _Optional[str] = ...) -> None: ...
+
+class CalibrateRequest(_message.Message):
+    __slots__ = ("task_id", "quantile", "window", "estimator")
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    QUANTILE_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATOR_FIELD_NUMBER: _ClassVar[int]
+    task_id: str
+    quantile: float
+    window: int
+    estimator: str
+    def __init__(self, task_id: _Optional[str] = ..., quantile: _Optional[float] = ..., window: _Optional[int] = ..., estimator: _Optional[str] = ...) -> None: ...
+
+class SetThresholdRequest(_message.Message):
+    __slots__ = ("task_id", "threshold", "window", "estimator")
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    THRESHOLD_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATOR_FIELD_NUMBER: _ClassVar[int]
+    task_id: str
+    threshold: float
+    window: int
+    estimator: str
+    def __init__(self, task_id: _Optional[str] = ..., threshold: _Optional[float] = ..., window: _Optional[int] = ..., estimator: _Optional[str] = ...) -> None: ...
+
+class Threshold(_message.Message):
+    __slots__ = ("task_id", "threshold", "window", "estimator", "num_episodes", "quantile")
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    THRESHOLD_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATOR_FIELD_NUMBER: _ClassVar[int]
+    NUM_EPISODES_FIELD_NUMBER: _ClassVar[int]
+    QUANTILE_FIELD_NUMBER: _ClassVar[int]
+    task_id: str
+    threshold: float
+    window: int
+    estimator: str
+    num_episodes: int
+    quantile: float
+    def __init__(self, task_id: _Optional[str] = ..., threshold: _Optional[float] = ..., window: _Optional[int] = ..., estimator: _Optional[str] = ..., num_episodes: _Optional[int] = ..., quantile: _Optional[float] = ...) -> None: ...
+
+class ListThresholdsRequest(_message.Message):
+    __slots__ = ("task_id",)
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    task_id: str
+    def __init__(self, task_id: _Optional[str] = ...) -> None: ...
+
+class ThresholdsResponse(_message.Message):
+    __slots__ = ("thresholds",)
+    THRESHOLDS_FIELD_NUMBER: _ClassVar[int]
+    thresholds: _containers.RepeatedCompositeFieldContainer[Threshold]
+    def __init__(self, thresholds: _Optional[_Iterable[_Union[Threshold, _Mapping]]] = ...) -> None: ...
+
+class GetModelInfoRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ModelInfo(_message.Message):
+    __slots__ = ("ensemble_version", "num_members", "member_kinds", "chunk_len", "action_dim", "state_dim", "cameras", "image_size", "feature_dim", "estimators", "loaded_at")
+    ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    NUM_MEMBERS_FIELD_NUMBER: _ClassVar[int]
+    MEMBER_KINDS_FIELD_NUMBER: _ClassVar[int]
+    CHUNK_LEN_FIELD_NUMBER: _ClassVar[int]
+    ACTION_DIM_FIELD_NUMBER: _ClassVar[int]
+    STATE_DIM_FIELD_NUMBER: _ClassVar[int]
+    CAMERAS_FIELD_NUMBER: _ClassVar[int]
+    IMAGE_SIZE_FIELD_NUMBER: _ClassVar[int]
+    FEATURE_DIM_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATORS_FIELD_NUMBER: _ClassVar[int]
+    LOADED_AT_FIELD_NUMBER: _ClassVar[int]
+    ensemble_version: str
+    num_members: int
+    member_kinds: _containers.RepeatedScalarFieldContainer[str]
+    chunk_len: int
+    action_dim: int
+    state_dim: int
+    cameras: _containers.RepeatedScalarFieldContainer[str]
+    image_size: _containers.RepeatedScalarFieldContainer[int]
+    feature_dim: int
+    estimators: _containers.RepeatedScalarFieldContainer[str]
+    loaded_at: str
+    def __init__(self, ensemble_version: _Optional[str] = ..., num_members: _Optional[int] = ..., member_kinds: _Optional[_Iterable[str]] = ..., chunk_len: _Optional[int] = ..., action_dim: _Optional[int] = ..., state_dim: _Optional[int] = ..., cameras: _Optional[_Iterable[str]] = ..., image_size: _Optional[_Iterable[int]] = ..., feature_dim: _Optional[int] = ..., estimators: _Optional[_Iterable[str]] = ..., loaded_at: _Optional[str] = ...) -> None: ...
+
+class ReloadRequest(_message.Message):
+    __slots__ = ("path",)
+    PATH_FIELD_NUMBER: _ClassVar[int]
+    path: str
+    def __init__(self, path: _Optional[str] = ...) -> None: ...
+
+class WatchScoresRequest(_message.Message):
+    __slots__ = ("episode_id", "task_id")
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    episode_id: str
+    task_id: str
+    def __init__(self, episode_id: _Optional[str] = ..., task_id: _Optional[str] = ...) -> None: ...
+
+class ScoreEvent(_message.Message):
+    __slots__ = ("kind", "episode_id", "task_id", "step", "vfd", "scores", "alarm", "ensemble_version", "created_at")
+    class ScoresEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    STEP_FIELD_NUMBER: _ClassVar[int]
+    VFD_FIELD_NUMBER: _ClassVar[int]
+    SCORES_FIELD_NUMBER: _ClassVar[int]
+    ALARM_FIELD_NUMBER: _ClassVar[int]
+    ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    CREATED_AT_FIELD_NUMBER: _ClassVar[int]
+    kind: str
+    episode_id: str
+    task_id: str
+    step: int
+    vfd: float
+    scores: _containers.ScalarMap[str, float]
+    alarm: bool
+    ensemble_version: str
+    created_at: str
+    def __init__(self, kind: _Optional[str] = ..., episode_id: _Optional[str] = ..., task_id: _Optional[str] = ..., step: _Optional[int] = ..., vfd: _Optional[float] = ..., scores: _Optional[_Mapping[str, float]] = ..., alarm: _Optional[bool] = ..., ensemble_version: _Optional[str] = ..., created_at: _Optional[str] = ...) -> None: ...

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Set up uqvla on a fresh machine: a Python 3.12 virtualenv in .venv with the service,
+# the client SDK, the simulation workers and the dev tools installed (editable).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+find_python312() {
+    for cand in "${UQVLA_PYTHON:-}" python3.12 "$HOME/.pyenv/versions"/3.12*/bin/python3.12 \
+                /root/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do
+        [ -n "$cand" ] || continue
+        if command -v "$cand" >/dev/null 2>&1 && "$cand" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null; then
+            command -v "$cand"; return 0
+        fi
+    done
+    if command -v pyenv >/dev/null 2>&1; then
+        local v; v=$(pyenv versions --bare | grep -E '^3\.12(\.|$)' | tail -1 || true)
+        if [ -n "$v" ]; then echo "$(pyenv root)/versions/$v/bin/python3.12"; return 0; fi
+    fi
+    return 1
+}
+
+PY=$(find_python312) || { echo "setup: no Python 3.12 interpreter found (install one, or set UQVLA_PYTHON)" >&2; exit 1; }
+echo "setup: using $PY"
+
+# EGL (Mesa) for MuJoCo offscreen rendering on the CPU; only when missing and we are root.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1' && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1 libgles2 libegl-mesa0 >/dev/null
+fi
+
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip >/dev/null
+.venv/bin/python -m pip install -q -e ./clients -e '.[sim,dev]'
+echo "setup: done (.venv)"

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Set up everything, then run the checks CI runs: generated-code drift, ruff, the test suite.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export MUJOCO_GL="${MUJOCO_GL:-egl}" PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-egl}"
+bash scripts/gen_proto.sh --check
+.venv/bin/ruff check .
+.venv/bin/ruff format --check . || { echo "ruff format: run '.venv/bin/ruff format .'" >&2; exit 1; }
+.venv/bin/python -m pytest -q -ra "$@"

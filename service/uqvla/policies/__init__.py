@@ -1,0 +1,1 @@
+"""Ensemble members: the policy protocol, the default policy and adapters."""
