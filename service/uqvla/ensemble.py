@@ -1,0 +1,140 @@
+"""Ensemble directories (contract 2): ``<dir>/ensemble.json`` + one sub-directory per member.
+
+    {"version": "v3", "members": [{"kind": "uqvla.default", "path": "member_0"}, ...]}
+
+Member paths are relative to the ensemble directory (absolute paths are accepted). Each member
+kind has a loader (and, to be writable by ``save_ensemble``, a saver) in a small registry; the
+default policy registers "uqvla.default" here, the SmolVLA adapter registers "lerobot.smolvla".
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from uqvla.policies.base import FlowPolicy, PolicySpec
+from uqvla.policies.default import DefaultPolicy, DefaultPolicyConfig, load_member, save_member
+from uqvla.policies.default.config import KIND as DEFAULT_KIND
+
+MANIFEST = "ensemble.json"
+
+MemberLoader = Callable[[Path], FlowPolicy]
+MemberSaver = Callable[[FlowPolicy, Path], object]
+
+_LOADERS: dict[str, MemberLoader] = {}
+_SAVERS: dict[str, MemberSaver] = {}
+# Kinds whose adapter module registers itself on import; imported lazily on first use so a
+# manifest naming them works without the caller importing the adapter first.
+_PLUGIN_MODULES: dict[str, str] = {"lerobot.smolvla": "uqvla.policies.smolvla"}
+
+# Fields every member must agree on for the scores to be defined (same chunk space).
+_SHARED_SPEC_FIELDS = ("chunk_len", "action_dim", "model_action_dim")
+
+
+def register_member_kind(kind: str, loader: MemberLoader, saver: MemberSaver | None = None) -> None:
+    """Register how to load (and optionally save) members of ``kind``; re-registering replaces."""
+    _LOADERS[kind] = loader
+    if saver is not None:
+        _SAVERS[kind] = saver
+
+
+register_member_kind(DEFAULT_KIND, load_member, save_member)
+
+
+def _resolve(kind: str, table: dict) -> Callable:
+    if kind not in table and kind in _PLUGIN_MODULES:
+        try:
+            importlib.import_module(_PLUGIN_MODULES[kind])
+        except ImportError as exc:
+            raise ValueError(
+                f"member kind {kind!r}: adapter module failed to import: {exc}"
+            ) from exc
+    if kind not in table:
+        raise ValueError(f"unknown member kind {kind!r}; registered: {sorted(table)}")
+    return table[kind]
+
+
+@dataclass
+class Ensemble:
+    """The members served together; ``spec`` is member 0's."""
+
+    members: list[FlowPolicy] = field(repr=False)
+    version: str
+    path: str | None = None
+    spec: PolicySpec = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if not self.members:
+            raise ValueError("an ensemble needs at least one member")
+        first = self.members[0].spec
+        for i, m in enumerate(self.members[1:], start=1):
+            for name in _SHARED_SPEC_FIELDS:
+                if getattr(m.spec, name) != getattr(first, name):
+                    raise ValueError(
+                        f"member {i} has {name}={getattr(m.spec, name)}, member 0 has "
+                        f"{getattr(first, name)}: members must share the action-chunk space"
+                    )
+        if self.spec is None:
+            self.spec = first
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+
+def load_ensemble(path: str | os.PathLike, device: str | torch.device = "cpu") -> Ensemble:
+    """Read ``<path>/ensemble.json`` and load every member with its kind's loader."""
+    root = Path(path)
+    manifest = root / MANIFEST
+    if not manifest.is_file():
+        raise FileNotFoundError(f"no {MANIFEST} in ensemble directory {root}")
+    meta = json.loads(manifest.read_text())
+    entries = meta.get("members")
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"{manifest}: 'members' must be a non-empty list")
+    members: list[FlowPolicy] = []
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict) or "kind" not in entry or "path" not in entry:
+            raise ValueError(f"{manifest}: members[{i}] needs 'kind' and 'path'")
+        member_dir = root / entry["path"]  # an absolute entry path wins over root
+        member = _resolve(entry["kind"], _LOADERS)(member_dir)
+        if isinstance(member, torch.nn.Module):
+            member = member.to(device).eval()
+        members.append(member)
+    return Ensemble(members=members, version=str(meta.get("version", "")), path=str(root))
+
+
+def save_ensemble(members: Sequence[FlowPolicy], path: str | os.PathLike, version: str) -> None:
+    """Write members to ``<path>/member_<i>`` and the manifest last (written atomically), so a
+    reader never sees a manifest pointing at half-written members."""
+    root = Path(path)
+    root.mkdir(parents=True, exist_ok=True)
+    Ensemble(members=list(members), version=version)  # validates compatibility
+    entries = []
+    for i, member in enumerate(members):
+        kind = member.spec.kind
+        _resolve(kind, _SAVERS)(member, root / f"member_{i}")
+        entries.append({"kind": kind, "path": f"member_{i}"})
+    text = json.dumps({"version": version, "members": entries}, indent=2) + "\n"
+    fd, tmp = tempfile.mkstemp(dir=root, prefix=".ensemble-", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, root / MANIFEST)
+
+
+def make_random_ensemble(
+    num_members: int = 2, config: DefaultPolicyConfig | None = None, seed: int = 0
+) -> Ensemble:
+    """Untrained default-policy members with distinct seeded weights (instant; for tests)."""
+    members: list[FlowPolicy] = []
+    for i in range(num_members):
+        with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG untouched
+            torch.manual_seed(seed * 1_000_003 + i)
+            members.append(DefaultPolicy(config).eval())
+    return Ensemble(members=members, version=f"random-seed{seed}", path=None)
