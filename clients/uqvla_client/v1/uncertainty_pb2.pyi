@@ -90,7 +90,7 @@ class ActRequest(_message.Message):
     def __init__(self, observation: _Optional[_Union[Observation, _Mapping]] = ..., options: _Optional[_Union[SamplingOptions, _Mapping]] = ...) -> None: ...
 
 class ActResponse(_message.Message):
-    __slots__ = ("actions", "vfd", "scores", "alarm", "timings", "ensemble_version")
+    __slots__ = ("actions", "vfd", "scores", "alarm", "timings", "ensemble_version", "seed")
     class ScoresEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -104,13 +104,15 @@ class ActResponse(_message.Message):
     ALARM_FIELD_NUMBER: _ClassVar[int]
     TIMINGS_FIELD_NUMBER: _ClassVar[int]
     ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
     actions: Tensor
     vfd: float
     scores: _containers.ScalarMap[str, float]
     alarm: Alarm
     timings: Timings
     ensemble_version: str
-    def __init__(self, actions: _Optional[_Union[Tensor, _Mapping]] = ..., vfd: _Optional[float] = ..., scores: _Optional[_Mapping[str, float]] = ..., alarm: _Optional[_Union[Alarm, _Mapping]] = ..., timings: _Optional[_Union[Timings, _Mapping]] = ..., ensemble_version: _Optional[str] = ...) -> None: ...
+    seed: int
+    def __init__(self, actions: _Optional[_Union[Tensor, _Mapping]] = ..., vfd: _Optional[float] = ..., scores: _Optional[_Mapping[str, float]] = ..., alarm: _Optional[_Union[Alarm, _Mapping]] = ..., timings: _Optional[_Union[Timings, _Mapping]] = ..., ensemble_version: _Optional[str] = ..., seed: _Optional[int] = ...) -> None: ...
 
 class ScoreRequest(_message.Message):
     __slots__ = ("observations", "options")
@@ -134,14 +136,16 @@ class ScoreRow(_message.Message):
     def __init__(self, scores: _Optional[_Mapping[str, float]] = ...) -> None: ...
 
 class ScoreResponse(_message.Message):
-    __slots__ = ("rows", "timings", "ensemble_version")
+    __slots__ = ("rows", "timings", "ensemble_version", "seed")
     ROWS_FIELD_NUMBER: _ClassVar[int]
     TIMINGS_FIELD_NUMBER: _ClassVar[int]
     ENSEMBLE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
     rows: _containers.RepeatedCompositeFieldContainer[ScoreRow]
     timings: Timings
     ensemble_version: str
-    def __init__(self, rows: _Optional[_Iterable[_Union[ScoreRow, _Mapping]]] = ..., timings: _Optional[_Union[Timings, _Mapping]] = ..., ensemble_version: _Optional[str] = ...) -> None: ...
+    seed: int
+    def __init__(self, rows: _Optional[_Iterable[_Union[ScoreRow, _Mapping]]] = ..., timings: _Optional[_Union[Timings, _Mapping]] = ..., ensemble_version: _Optional[str] = ..., seed: _Optional[int] = ...) -> None: ...
 
 class Candidate(_message.Message):
     __slots__ = ("candidate_id", "task_id", "observation", "init_state_id")
@@ -358,6 +362,22 @@ class CalibrateRequest(_message.Message):
     window: int
     estimator: str
     def __init__(self, task_id: _Optional[str] = ..., quantile: _Optional[float] = ..., window: _Optional[int] = ..., estimator: _Optional[str] = ...) -> None: ...
+
+class ListEpisodesRequest(_message.Message):
+    __slots__ = ("task_id", "status", "include_decisions")
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    INCLUDE_DECISIONS_FIELD_NUMBER: _ClassVar[int]
+    task_id: str
+    status: str
+    include_decisions: bool
+    def __init__(self, task_id: _Optional[str] = ..., status: _Optional[str] = ..., include_decisions: _Optional[bool] = ...) -> None: ...
+
+class ListEpisodesResponse(_message.Message):
+    __slots__ = ("episodes",)
+    EPISODES_FIELD_NUMBER: _ClassVar[int]
+    episodes: _containers.RepeatedCompositeFieldContainer[Episode]
+    def __init__(self, episodes: _Optional[_Iterable[_Union[Episode, _Mapping]]] = ...) -> None: ...
 
 class SetThresholdRequest(_message.Message):
     __slots__ = ("task_id", "threshold", "window", "estimator")

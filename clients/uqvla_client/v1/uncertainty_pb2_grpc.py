@@ -84,6 +84,11 @@ class UncertaintyServiceStub:
                 request_serializer=uqvla__client_dot_v1_dot_uncertainty__pb2.EpisodeRequest.SerializeToString,
                 response_deserializer=uqvla__client_dot_v1_dot_uncertainty__pb2.Episode.FromString,
                 _registered_method=True)
+        self.ListEpisodes = channel.unary_unary(
+                '/uqvla.v1.UncertaintyService/ListEpisodes',
+                request_serializer=uqvla__client_dot_v1_dot_uncertainty__pb2.ListEpisodesRequest.SerializeToString,
+                response_deserializer=uqvla__client_dot_v1_dot_uncertainty__pb2.ListEpisodesResponse.FromString,
+                _registered_method=True)
         self.CloseEpisode = channel.unary_unary(
                 '/uqvla.v1.UncertaintyService/CloseEpisode',
                 request_serializer=uqvla__client_dot_v1_dot_uncertainty__pb2.CloseEpisodeRequest.SerializeToString,
@@ -179,6 +184,12 @@ class UncertaintyServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ListEpisodes(self, request, context):
+        """Missing associated documentation comment in .proto file."""
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
     def CloseEpisode(self, request, context):
         """Missing associated documentation comment in .proto file."""
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
@@ -267,6 +278,11 @@ def add_UncertaintyServiceServicer_to_server(servicer, server):
                     servicer.GetEpisode,
                     request_deserializer=uqvla__client_dot_v1_dot_uncertainty__pb2.EpisodeRequest.FromString,
                     response_serializer=uqvla__client_dot_v1_dot_uncertainty__pb2.Episode.SerializeToString,
+            ),
+            'ListEpisodes': grpc.unary_unary_rpc_method_handler(
+                    servicer.ListEpisodes,
+                    request_deserializer=uqvla__client_dot_v1_dot_uncertainty__pb2.ListEpisodesRequest.FromString,
+                    response_serializer=uqvla__client_dot_v1_dot_uncertainty__pb2.ListEpisodesResponse.SerializeToString,
             ),
             'CloseEpisode': grpc.unary_unary_rpc_method_handler(
                     servicer.CloseEpisode,
@@ -569,6 +585,33 @@ class UncertaintyService:
             '/uqvla.v1.UncertaintyService/GetEpisode',
             uqvla__client_dot_v1_dot_uncertainty__pb2.EpisodeRequest.SerializeToString,
             uqvla__client_dot_v1_dot_uncertainty__pb2.Episode.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ListEpisodes(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/uqvla.v1.UncertaintyService/ListEpisodes',
+            uqvla__client_dot_v1_dot_uncertainty__pb2.ListEpisodesRequest.SerializeToString,
+            uqvla__client_dot_v1_dot_uncertainty__pb2.ListEpisodesResponse.FromString,
             options,
             channel_credentials,
             insecure,
