@@ -34,6 +34,8 @@ def vfd(
     m = len(fields)
     if m < 2:
         raise ValueError(f"vfd needs at least 2 members, got {m}")
+    if num_steps < 1:
+        raise ValueError(f"num_steps must be >= 1, got {num_steps}")
     if x0.shape[0] != m:
         raise ValueError(f"x0 must have leading dim M={m}, got shape {tuple(x0.shape)}")
     owners = [0] if one_way else list(range(m))
