@@ -1,5 +1,32 @@
-"""Client SDK for the uqvla inference service. Depends on numpy, httpx and grpcio only."""
+"""Client SDK for the uqvla inference service. Depends on numpy, httpx, grpcio and protobuf only.
 
+from uqvla_client import connect, Observation
+with connect("grpc://127.0.0.1:50051") as client:   # or "http://127.0.0.1:8000"
+    result = client.act(Observation(state=..., images={...}, instruction="..."), seed=0)
+    result.actions, result.vfd, result.alarm.triggered
+"""
+
+from uqvla_client.broker import ChunkBroker, Policy
+from uqvla_client.connect import connect, connect_async
+from uqvla_client.errors import ServiceError
+from uqvla_client.grpc_client import AsyncGrpcClient, GrpcClient
+from uqvla_client.http_client import AsyncHttpClient, HttpClient
+from uqvla_client.results import ActResult, Alarm
+from uqvla_client.retry import RetryPolicy
 from uqvla_client.types import Observation
 
-__all__ = ["Observation"]
+__all__ = [
+    "ActResult",
+    "Alarm",
+    "AsyncGrpcClient",
+    "AsyncHttpClient",
+    "ChunkBroker",
+    "GrpcClient",
+    "HttpClient",
+    "Observation",
+    "Policy",
+    "RetryPolicy",
+    "ServiceError",
+    "connect",
+    "connect_async",
+]

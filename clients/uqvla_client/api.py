@@ -1,0 +1,346 @@
+"""The public method set, written once for sync clients and once for async clients.
+
+A method only builds a :class:`~uqvla_client.calls.Call` and hands it to the transport's
+``_run`` (sync) or ``await _run`` (async); transports implement ``_run``, ``watch``, ``health``
+and ``close``. Keeping the signatures here means HTTP and gRPC cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator, Iterator, Mapping, Sequence
+from typing import Any
+
+from uqvla_client import calls
+from uqvla_client.calls import Call
+from uqvla_client.results import ActResult
+from uqvla_client.types import Observation
+
+ObservationLike = Observation | Mapping[str, Any]
+
+
+class SyncApi:
+    """Blocking client methods. ``timeout`` (seconds) bounds the whole call, retries included."""
+
+    def _run(self, call: Call, timeout: float | None) -> Any:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def act(
+        self,
+        obs: ObservationLike,
+        *,
+        seed: int | None = None,
+        estimators: Sequence[str] = (),
+        num_samples: int | None = None,
+        num_steps: int | None = None,
+        noise_mode: str | None = None,
+        timeout: float | None = None,
+    ) -> ActResult:
+        """Action chunk + VFD (+ requested baseline estimators) + alarm for one observation."""
+        return self._run(
+            calls.act(obs, seed, estimators, num_samples, num_steps, noise_mode), timeout
+        )
+
+    def score(
+        self,
+        observations: Sequence[ObservationLike],
+        *,
+        seed: int | None = None,
+        estimators: Sequence[str] = (),
+        num_samples: int | None = None,
+        num_steps: int | None = None,
+        noise_mode: str | None = None,
+        timeout: float | None = None,
+    ) -> list[dict[str, float]]:
+        """Scores ({"vfd": ..., baselines...}) for a batch of observations, in order."""
+        return self._run(
+            calls.score(observations, seed, estimators, num_samples, num_steps, noise_mode),
+            timeout,
+        )
+
+    def model_info(self, *, timeout: float | None = None) -> dict:
+        return self._run(calls.model_info(), timeout)
+
+    def reload(self, path: str | None = None, *, timeout: float | None = None) -> dict:
+        """Swap the server to the ensemble at ``path`` (default: its configured directory)."""
+        return self._run(calls.reload(path), timeout)
+
+    def register_pool(
+        self,
+        pool_id: str,
+        candidates: Sequence[Mapping[str, Any]],
+        task_instructions: Mapping[str, str] | None = None,
+        *,
+        timeout: float | None = None,
+    ) -> dict:
+        """Register candidates: dicts with candidate_id, task_id, observation, init_state_id."""
+        return self._run(calls.register_pool(pool_id, candidates, task_instructions), timeout)
+
+    def list_pools(self, *, timeout: float | None = None) -> list[dict]:
+        return self._run(calls.list_pools(), timeout)
+
+    def get_pool(self, pool_id: str, *, timeout: float | None = None) -> dict:
+        return self._run(calls.get_pool(pool_id), timeout)
+
+    def select_queries(
+        self,
+        pool_id: str,
+        n: int,
+        *,
+        tau: float = 1.0,
+        seed: int = 0,
+        strategy: str = "save",
+        estimator: str = "vfd",
+        exclude_previous: bool = False,
+        exclude_candidate_ids: Sequence[str] = (),
+        commit: bool = True,
+        timeout: float | None = None,
+    ) -> dict:
+        """SAVE (or a baseline strategy) over a registered pool; ``commit`` stores the batch."""
+        return self._run(
+            calls.select_queries(
+                pool_id,
+                n,
+                tau,
+                seed,
+                strategy,
+                estimator,
+                exclude_previous,
+                exclude_candidate_ids,
+                commit,
+            ),
+            timeout,
+        )
+
+    def list_queries(
+        self, status: str | None = None, pool_id: str | None = None, *, timeout: float | None = None
+    ) -> list[dict]:
+        return self._run(calls.list_queries(status, pool_id), timeout)
+
+    def mark_recorded(
+        self, query_id: str, episode_ref: str = "", *, timeout: float | None = None
+    ) -> dict:
+        return self._run(calls.mark_recorded(query_id, episode_ref), timeout)
+
+    def get_episode(self, episode_id: str, *, timeout: float | None = None) -> dict:
+        return self._run(calls.get_episode(episode_id), timeout)
+
+    def list_episodes(
+        self,
+        task_id: str | None = None,
+        status: str | None = None,
+        *,
+        include_decisions: bool = False,
+        timeout: float | None = None,
+    ) -> list[dict]:
+        return self._run(calls.list_episodes(task_id, status, include_decisions), timeout)
+
+    def close_episode(
+        self, episode_id: str, success: bool, task_id: str = "", *, timeout: float | None = None
+    ) -> dict:
+        return self._run(calls.close_episode(episode_id, success, task_id), timeout)
+
+    def calibrate(
+        self,
+        task_id: str = "",
+        quantile: float = 0.95,
+        window: int = 1,
+        *,
+        estimator: str = "",
+        timeout: float | None = None,
+    ) -> list[dict]:
+        """Calibrate thresholds from stored successful episodes ("" = every task)."""
+        return self._run(calls.calibrate(task_id, quantile, window, estimator), timeout)
+
+    def set_threshold(
+        self,
+        task_id: str,
+        threshold: float,
+        window: int = 1,
+        *,
+        estimator: str = "",
+        timeout: float | None = None,
+    ) -> dict:
+        return self._run(calls.set_threshold(task_id, threshold, window, estimator), timeout)
+
+    def list_thresholds(
+        self, task_id: str | None = None, *, timeout: float | None = None
+    ) -> list[dict]:
+        return self._run(calls.list_thresholds(task_id), timeout)
+
+    def health(self, *, timeout: float | None = None) -> bool:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def watch(
+        self, episode_id: str = "", task_id: str = "", *, timeout: float | None = None
+    ) -> Iterator[dict]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def close(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class AsyncApi:
+    """The same methods as :class:`SyncApi`, awaitable."""
+
+    async def _run(self, call: Call, timeout: float | None) -> Any:  # pragma: no cover
+        raise NotImplementedError
+
+    async def act(
+        self,
+        obs: ObservationLike,
+        *,
+        seed: int | None = None,
+        estimators: Sequence[str] = (),
+        num_samples: int | None = None,
+        num_steps: int | None = None,
+        noise_mode: str | None = None,
+        timeout: float | None = None,
+    ) -> ActResult:
+        return await self._run(
+            calls.act(obs, seed, estimators, num_samples, num_steps, noise_mode), timeout
+        )
+
+    async def score(
+        self,
+        observations: Sequence[ObservationLike],
+        *,
+        seed: int | None = None,
+        estimators: Sequence[str] = (),
+        num_samples: int | None = None,
+        num_steps: int | None = None,
+        noise_mode: str | None = None,
+        timeout: float | None = None,
+    ) -> list[dict[str, float]]:
+        return await self._run(
+            calls.score(observations, seed, estimators, num_samples, num_steps, noise_mode),
+            timeout,
+        )
+
+    async def model_info(self, *, timeout: float | None = None) -> dict:
+        return await self._run(calls.model_info(), timeout)
+
+    async def reload(self, path: str | None = None, *, timeout: float | None = None) -> dict:
+        return await self._run(calls.reload(path), timeout)
+
+    async def register_pool(
+        self,
+        pool_id: str,
+        candidates: Sequence[Mapping[str, Any]],
+        task_instructions: Mapping[str, str] | None = None,
+        *,
+        timeout: float | None = None,
+    ) -> dict:
+        return await self._run(calls.register_pool(pool_id, candidates, task_instructions), timeout)
+
+    async def list_pools(self, *, timeout: float | None = None) -> list[dict]:
+        return await self._run(calls.list_pools(), timeout)
+
+    async def get_pool(self, pool_id: str, *, timeout: float | None = None) -> dict:
+        return await self._run(calls.get_pool(pool_id), timeout)
+
+    async def select_queries(
+        self,
+        pool_id: str,
+        n: int,
+        *,
+        tau: float = 1.0,
+        seed: int = 0,
+        strategy: str = "save",
+        estimator: str = "vfd",
+        exclude_previous: bool = False,
+        exclude_candidate_ids: Sequence[str] = (),
+        commit: bool = True,
+        timeout: float | None = None,
+    ) -> dict:
+        return await self._run(
+            calls.select_queries(
+                pool_id,
+                n,
+                tau,
+                seed,
+                strategy,
+                estimator,
+                exclude_previous,
+                exclude_candidate_ids,
+                commit,
+            ),
+            timeout,
+        )
+
+    async def list_queries(
+        self, status: str | None = None, pool_id: str | None = None, *, timeout: float | None = None
+    ) -> list[dict]:
+        return await self._run(calls.list_queries(status, pool_id), timeout)
+
+    async def mark_recorded(
+        self, query_id: str, episode_ref: str = "", *, timeout: float | None = None
+    ) -> dict:
+        return await self._run(calls.mark_recorded(query_id, episode_ref), timeout)
+
+    async def get_episode(self, episode_id: str, *, timeout: float | None = None) -> dict:
+        return await self._run(calls.get_episode(episode_id), timeout)
+
+    async def list_episodes(
+        self,
+        task_id: str | None = None,
+        status: str | None = None,
+        *,
+        include_decisions: bool = False,
+        timeout: float | None = None,
+    ) -> list[dict]:
+        return await self._run(calls.list_episodes(task_id, status, include_decisions), timeout)
+
+    async def close_episode(
+        self, episode_id: str, success: bool, task_id: str = "", *, timeout: float | None = None
+    ) -> dict:
+        return await self._run(calls.close_episode(episode_id, success, task_id), timeout)
+
+    async def calibrate(
+        self,
+        task_id: str = "",
+        quantile: float = 0.95,
+        window: int = 1,
+        *,
+        estimator: str = "",
+        timeout: float | None = None,
+    ) -> list[dict]:
+        return await self._run(calls.calibrate(task_id, quantile, window, estimator), timeout)
+
+    async def set_threshold(
+        self,
+        task_id: str,
+        threshold: float,
+        window: int = 1,
+        *,
+        estimator: str = "",
+        timeout: float | None = None,
+    ) -> dict:
+        return await self._run(calls.set_threshold(task_id, threshold, window, estimator), timeout)
+
+    async def list_thresholds(
+        self, task_id: str | None = None, *, timeout: float | None = None
+    ) -> list[dict]:
+        return await self._run(calls.list_thresholds(task_id), timeout)
+
+    async def health(self, *, timeout: float | None = None) -> bool:  # pragma: no cover
+        raise NotImplementedError
+
+    def watch(
+        self, episode_id: str = "", task_id: str = "", *, timeout: float | None = None
+    ) -> AsyncIterator[dict]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    async def close(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    async def __aenter__(self):
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
