@@ -1,0 +1,98 @@
+"""``uqvla`` console script. Subcommands: ``serve`` (the inference service)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _add_serve(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="run the HTTP + gRPC inference service")
+    p.add_argument("--ensemble", dest="ensemble_dir", help="ensemble directory (ensemble.json)")
+    p.add_argument(
+        "--default-ensemble",
+        action="store_true",
+        help="serve the embedded default ensemble (built and cached on first use)",
+    )
+    p.add_argument("--host")
+    p.add_argument("--http-port", type=int)
+    p.add_argument("--grpc-port", type=int)
+    p.add_argument("--db", dest="db_path", help="SQLite file (default: in memory)")
+    p.add_argument("--token", help="bearer token for mutating calls (or UQVLA_TOKEN)")
+    p.add_argument(
+        "--allow-insecure-bind",
+        action="store_true",
+        default=None,
+        help="allow a non-loopback bind without a token",
+    )
+    p.add_argument("--max-batch", type=int)
+    p.add_argument("--max-wait-ms", type=float)
+    p.add_argument("--max-queue", type=int)
+    p.add_argument("--num-samples", type=int)
+    p.add_argument("--num-steps", type=int)
+    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--plain-logs", action="store_true", help="human-readable instead of JSON logs")
+
+
+def settings_from_args(args: argparse.Namespace):
+    """Flags override UQVLA_* environment values; the settings object is built once here."""
+    from uqvla.server.settings import ServerSettings
+
+    keys = (
+        "ensemble_dir",
+        "host",
+        "http_port",
+        "grpc_port",
+        "db_path",
+        "token",
+        "allow_insecure_bind",
+        "max_batch",
+        "max_wait_ms",
+        "max_queue",
+        "num_samples",
+        "num_steps",
+    )
+    given = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
+    if args.plain_logs:
+        given["log_json"] = False
+    if args.default_ensemble and "ensemble_dir" not in given:
+        from uqvla.defaults import ensure_default_ensemble
+
+        given["ensemble_dir"] = ensure_default_ensemble()
+    return ServerSettings(**given)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from uqvla.server import logs
+    from uqvla.server.launch import serve_forever
+
+    try:
+        settings = settings_from_args(args)
+    except ValidationError as exc:
+        print(f"uqvla serve: invalid settings:\n{exc}", file=sys.stderr)
+        return 2
+    logs.configure(json_logs=settings.log_json, level=args.log_level)
+    serve_forever(settings)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="uqvla", description="uqvla inference service")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_serve(sub)
+    return parser
+
+
+COMMANDS = {"serve": _serve}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return COMMANDS[args.command](args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,190 @@
+"""gRPC front end: each method is convert -> await services -> convert.
+
+``build_server(services, settings)`` returns an unstarted ``grpc.aio.Server`` with the
+UncertaintyService, standard ``grpc.health.v1``, server reflection, message-size limits and a
+bearer-token interceptor for the mutating methods. Errors come from the one error table;
+the offending field also travels as trailing metadata ``uqvla-field`` (and ``retry-after``
+when the queue is full).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
+
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_health.v1._async import HealthServicer
+from grpc_reflection.v1alpha import reflection
+
+from uqvla.server.auth import check_bearer
+from uqvla.server.errors import ServiceError, as_service_error, grpc_details, row_for
+from uqvla.server.services import Services
+from uqvla.server.settings import ServerSettings
+from uqvla_client.v1 import uncertainty_pb2 as pb
+from uqvla_client.v1 import uncertainty_pb2_grpc as pb_grpc
+
+log = logging.getLogger("uqvla.server.grpc")
+SERVICE_NAME = pb.DESCRIPTOR.services_by_name["UncertaintyService"].full_name
+# methods that change server state; SelectQueries only when it commits (checked per request)
+MUTATING = {
+    "RegisterPool",
+    "MarkQueryRecorded",
+    "CloseEpisode",
+    "CalibrateThresholds",
+    "SetThreshold",
+    "Reload",
+}
+
+
+async def _abort(context: grpc.aio.ServicerContext, err: ServiceError) -> None:
+    trailing = [("uqvla-field", err.field)] if err.field else []
+    if err.retry_after is not None:
+        trailing.append(("retry-after", str(err.retry_after)))
+    context.set_trailing_metadata(tuple(trailing))
+    await context.abort(row_for(err).grpc_code, grpc_details(err))
+
+
+class TokenInterceptor(grpc.aio.ServerInterceptor):
+    """Wraps mutating handlers so the check sees both the metadata and the request."""
+
+    def __init__(self, token: str | None) -> None:
+        self._token = token
+
+    async def intercept_service(self, continuation, handler_call_details):
+        handler = await continuation(handler_call_details)
+        method = handler_call_details.method.rsplit("/", 1)[-1]
+        if not self._token or handler is None or handler.unary_unary is None:
+            return handler
+        if method not in MUTATING and method != "SelectQueries":
+            return handler
+        inner = handler.unary_unary
+        token = self._token
+
+        async def guarded(request, context):
+            if method != "SelectQueries" or request.commit:
+                md = {k: v for k, v in context.invocation_metadata()}
+                try:
+                    check_bearer(token, md.get("authorization"))
+                except ServiceError as err:
+                    await _abort(context, err)
+            return await inner(request, context)
+
+        return grpc.unary_unary_rpc_method_handler(
+            guarded,
+            request_deserializer=handler.request_deserializer,
+            response_serializer=handler.response_serializer,
+        )
+
+
+class UncertaintyServicer(pb_grpc.UncertaintyServiceServicer):
+    def __init__(self, services: Services) -> None:
+        self.s = services
+
+    async def _run(self, name: str, context, work: Callable[[], Awaitable | object]):
+        start = time.perf_counter()
+        code = "OK"
+        try:
+            result = work()
+            if isinstance(result, Awaitable):
+                result = await result
+            return result
+        except Exception as exc:
+            err = as_service_error(exc)
+            code = row_for(err).grpc_code.name
+            if err.code == "INTERNAL":
+                log.exception("unhandled error in %s", name, exc_info=exc)
+            await _abort(context, err)
+        finally:
+            self.s.metrics.observe_request("grpc", name, code, time.perf_counter() - start)
+
+    @staticmethod
+    def _deadline(context) -> float | None:
+        return context.time_remaining()
+
+    async def Act(self, request, context):
+        return await self._run("Act", context, lambda: self.s.act(request, self._deadline(context)))
+
+    async def ScoreVFD(self, request, context):
+        return await self._run(
+            "ScoreVFD", context, lambda: self.s.score(request, self._deadline(context))
+        )
+
+    async def GetModelInfo(self, request, context):
+        return await self._run("GetModelInfo", context, lambda: self.s.model_info(request))
+
+    async def RegisterPool(self, request, context):
+        return await self._run("RegisterPool", context, lambda: self.s.register_pool(request))
+
+    async def GetPool(self, request, context):
+        return await self._run("GetPool", context, lambda: self.s.get_pool(request))
+
+    async def ListPools(self, request, context):
+        return await self._run("ListPools", context, lambda: self.s.list_pools(request))
+
+    async def SelectQueries(self, request, context):
+        return await self._run(
+            "SelectQueries",
+            context,
+            lambda: self.s.select_queries(request, self._deadline(context)),
+        )
+
+    async def ListQueries(self, request, context):
+        return await self._run("ListQueries", context, lambda: self.s.list_queries(request))
+
+    async def MarkQueryRecorded(self, request, context):
+        return await self._run("MarkQueryRecorded", context, lambda: self.s.mark_recorded(request))
+
+    async def GetEpisode(self, request, context):
+        return await self._run("GetEpisode", context, lambda: self.s.get_episode(request))
+
+    async def ListEpisodes(self, request, context):
+        return await self._run("ListEpisodes", context, lambda: self.s.list_episodes(request))
+
+    async def CloseEpisode(self, request, context):
+        return await self._run("CloseEpisode", context, lambda: self.s.close_episode(request))
+
+    async def CalibrateThresholds(self, request, context):
+        return await self._run("CalibrateThresholds", context, lambda: self.s.calibrate(request))
+
+    async def SetThreshold(self, request, context):
+        return await self._run("SetThreshold", context, lambda: self.s.set_threshold(request))
+
+    async def ListThresholds(self, request, context):
+        return await self._run("ListThresholds", context, lambda: self.s.list_thresholds(request))
+
+    async def Reload(self, request, context):
+        return await self._run("Reload", context, lambda: self.s.reload(request))
+
+    async def WatchScores(self, request, context) -> AsyncIterator[pb.ScoreEvent]:
+        async for event in self.s.bus.subscribe(request.episode_id, request.task_id):
+            if event is not None:
+                yield event
+
+
+def build_server(
+    services: Services, settings: ServerSettings
+) -> tuple[grpc.aio.Server, HealthServicer]:
+    """An unstarted server (add a port, then ``await server.start()``) and its health servicer."""
+    limit = settings.max_request_bytes
+    server = grpc.aio.server(
+        interceptors=[TokenInterceptor(settings.token)],
+        options=[
+            ("grpc.max_receive_message_length", limit),
+            ("grpc.max_send_message_length", limit),
+            ("grpc.so_reuseport", 0),
+        ],
+    )
+    pb_grpc.add_UncertaintyServiceServicer_to_server(UncertaintyServicer(services), server)
+    health = HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(health, server)
+    reflection.enable_server_reflection(
+        (
+            SERVICE_NAME,
+            health_pb2.DESCRIPTOR.services_by_name["Health"].full_name,
+            reflection.SERVICE_NAME,
+        ),
+        server,
+    )
+    return server, health

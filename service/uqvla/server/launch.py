@@ -1,0 +1,209 @@
+"""Run the HTTP and gRPC servers on one event loop.
+
+``serve_in_thread(settings)`` (contract 3) runs them in a background thread, ports 0 =
+ephemeral, and returns a handle with ``http_url``, ``grpc_address`` and ``stop()``; tests and
+the bench use it. ``serve_forever(settings)`` is the blocking entry behind ``uqvla serve``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import socket
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+import uvicorn
+from grpc_health.v1 import health_pb2
+
+from uqvla.server.engine import Engine, ScoreFn
+from uqvla.server.events import EventBus
+from uqvla.server.grpc_server import SERVICE_NAME, build_server
+from uqvla.server.http_app import create_app
+from uqvla.server.metrics import ServiceMetrics
+from uqvla.server.models import EnsembleLoader, ModelManager, default_loader
+from uqvla.server.scoring import score_batch
+from uqvla.server.services import Services
+from uqvla.server.settings import ServerSettings
+from uqvla.server.store import Store
+
+log = logging.getLogger("uqvla.server")
+
+
+def build_services(
+    settings: ServerSettings,
+    *,
+    ensemble: Any | None = None,
+    loader: EnsembleLoader = default_loader,
+    score_fn: ScoreFn = score_batch,
+) -> Services:
+    """Wire models -> engine -> store -> services; loads the ensemble (errors raise here)."""
+    models = ModelManager(loader=loader, default_path=settings.ensemble_dir)
+    if ensemble is not None:
+        models.install(ensemble)
+    elif settings.ensemble_dir is not None:
+        models.load_sync()
+    metrics = ServiceMetrics()
+    if models.current is not None:
+        metrics.version.info({"version": models.current.version})
+    engine = Engine(
+        models,
+        max_batch=settings.max_batch,
+        max_wait_ms=settings.max_wait_ms,
+        max_queue=settings.max_queue,
+        retry_after_s=settings.retry_after_s,
+        score_fn=score_fn,
+        observer=metrics,
+    )
+    return Services(settings, models, engine, Store(settings.db_path), EventBus(), metrics)
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(2048)
+    sock.setblocking(False)
+    return sock
+
+
+def _url_host(host: str) -> str:
+    return f"[{host}]" if ":" in host else host
+
+
+@dataclass
+class ServerHandle:
+    services: Services
+    http_url: str = ""
+    grpc_address: str = ""
+    _loop: asyncio.AbstractEventLoop | None = None
+    _stop: asyncio.Event | None = None
+    _thread: threading.Thread | None = None
+    _ready: threading.Event = field(default_factory=threading.Event)
+    _error: BaseException | None = None
+
+    def stop(self, timeout: float = 30.0) -> None:
+        if self._loop is not None and self._stop is not None and not self._loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # loop already finished
+                self._loop.call_soon_threadsafe(self._stop.set)
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def __enter__(self) -> ServerHandle:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+async def run_servers(settings: ServerSettings, handle: ServerHandle) -> None:
+    """Start engine, HTTP and gRPC; serve until ``handle._stop`` is set; shut down in order."""
+    s = handle.services
+    handle._loop = asyncio.get_running_loop()
+    handle._stop = asyncio.Event()
+    await s.engine.start()
+    http_server = http_task = grpc_server = health = None
+    try:
+        if settings.enable_http:
+            sock = _bind(settings.host, settings.http_port)
+            port = sock.getsockname()[1]
+            config = uvicorn.Config(
+                create_app(s, settings),
+                log_config=None,
+                access_log=False,
+                lifespan="off",
+                ws="none",
+                http="h11",
+                timeout_graceful_shutdown=5,
+            )
+            http_server = uvicorn.Server(config)
+            http_task = asyncio.create_task(http_server.serve(sockets=[sock]))
+            while not http_server.started:
+                if http_task.done():
+                    http_task.result()  # re-raise a startup failure
+                await asyncio.sleep(0.01)
+            handle.http_url = f"http://{_url_host(settings.host)}:{port}"
+        if settings.enable_grpc:
+            grpc_server, health = build_server(s, settings)
+            port = grpc_server.add_insecure_port(f"{_url_host(settings.host)}:{settings.grpc_port}")
+            if port == 0:
+                raise OSError(f"gRPC could not bind {settings.host}:{settings.grpc_port}")
+            await grpc_server.start()
+            for name in ("", SERVICE_NAME):
+                await health.set(name, health_pb2.HealthCheckResponse.SERVING)
+            handle.grpc_address = f"{_url_host(settings.host)}:{port}"
+        log.info(
+            "uqvla serving",
+            extra={
+                "http": handle.http_url,
+                "grpc": handle.grpc_address,
+                "ensemble_version": s.models.current.version if s.models.current else None,
+            },
+        )
+        handle._ready.set()
+        await handle._stop.wait()
+    finally:
+        log.info("uqvla shutting down")
+        if health is not None:
+            await health.enter_graceful_shutdown()
+        s.bus.close()
+        if grpc_server is not None:
+            await grpc_server.stop(grace=5)
+        if http_server is not None and http_task is not None:
+            http_server.should_exit = True
+            with contextlib.suppress(asyncio.CancelledError):
+                await http_task
+        await s.engine.stop()
+        s.store.close()
+
+
+def serve_in_thread(
+    settings: ServerSettings,
+    *,
+    ensemble: Any | None = None,
+    loader: EnsembleLoader = default_loader,
+    score_fn: ScoreFn = score_batch,
+    startup_timeout: float = 30.0,
+) -> ServerHandle:
+    """Both servers in a daemon thread; returns once they accept connections."""
+    handle = ServerHandle(
+        services=build_services(settings, ensemble=ensemble, loader=loader, score_fn=score_fn)
+    )
+
+    def main() -> None:
+        try:
+            asyncio.run(run_servers(settings, handle))
+        except BaseException as exc:  # surfaced to the caller below
+            handle._error = exc
+            handle._ready.set()
+
+    handle._thread = threading.Thread(target=main, name="uqvla-server", daemon=True)
+    handle._thread.start()
+    if not handle._ready.wait(startup_timeout):
+        handle.stop()
+        raise TimeoutError(f"servers did not start within {startup_timeout} s")
+    if handle._error is not None:
+        raise RuntimeError(f"server failed to start: {handle._error}") from handle._error
+    return handle
+
+
+def serve_forever(settings: ServerSettings) -> None:
+    """Blocking entry for ``uqvla serve``: runs until SIGINT / SIGTERM."""
+    handle = ServerHandle(services=build_services(settings))
+
+    async def main() -> None:
+        task = asyncio.create_task(run_servers(settings, handle))
+        loop = asyncio.get_running_loop()
+        while handle._stop is None:
+            if task.done():
+                return task.result()
+            await asyncio.sleep(0.01)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, handle._stop.set)
+        await task
+
+    asyncio.run(main())

@@ -1,0 +1,102 @@
+"""Which ensemble version serves requests, and atomic reloads.
+
+A batch captures the current ``Ensemble`` object once, before its compute starts, and runs to
+the end on it; ``reload`` loads the new version completely (off the event loop) before one
+reference swap, so in-flight batches finish on the old version and a failed load leaves the
+old version serving.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from uqvla.server.errors import FailedPrecondition, InvalidArgument
+
+EnsembleLoader = Callable[[Path], Any]  # path -> uqvla.ensemble.Ensemble
+
+
+def default_loader(path: Path) -> Any:
+    from uqvla.ensemble import load_ensemble  # contract 2; imported lazily (torch, models)
+
+    return load_ensemble(path)
+
+
+def utc_now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+@dataclass(frozen=True)
+class LoadedEnsemble:
+    ensemble: Any  # uqvla.ensemble.Ensemble: members, version, path, spec
+    loaded_at: str
+
+    @property
+    def version(self) -> str:
+        return str(self.ensemble.version)
+
+    @property
+    def spec(self) -> Any:
+        return self.ensemble.spec
+
+    @property
+    def members(self) -> list[Any]:
+        return list(self.ensemble.members)
+
+
+class ModelManager:
+    def __init__(self, loader: EnsembleLoader = default_loader, default_path: Path | None = None):
+        self._loader = loader
+        self._default_path = default_path
+        self._current: LoadedEnsemble | None = None
+        self._reload_lock = asyncio.Lock()
+        self._swap_lock = threading.Lock()
+
+    @property
+    def current(self) -> LoadedEnsemble | None:
+        return self._current
+
+    def require(self) -> LoadedEnsemble:
+        cur = self._current
+        if cur is None:
+            raise FailedPrecondition("no ensemble is loaded; start with --ensemble or call reload")
+        return cur
+
+    def install(self, ensemble: Any) -> LoadedEnsemble:
+        """Serve an already-built ensemble (tests, the in-process bench)."""
+        if len(ensemble.members) < 2:
+            raise InvalidArgument(
+                f"an ensemble needs at least 2 members for VFD, got {len(ensemble.members)}",
+                field="path",
+            )
+        loaded = LoadedEnsemble(ensemble=ensemble, loaded_at=utc_now())
+        with self._swap_lock:
+            self._current = loaded
+        return loaded
+
+    def load_sync(self, path: Path | None = None) -> LoadedEnsemble:
+        target = Path(path) if path else self._default_path
+        if target is None:
+            raise InvalidArgument("no ensemble directory configured or given", field="path")
+        if not target.exists():
+            raise InvalidArgument(
+                f"ensemble directory {str(target)!r} does not exist", field="path"
+            )
+        try:
+            ensemble = self._loader(target)
+        except (OSError, ValueError, KeyError) as exc:
+            raise InvalidArgument(f"loading {str(target)!r} failed: {exc}", field="path") from exc
+        loaded = self.install(ensemble)
+        if path:
+            self._default_path = target  # later plain reloads re-read the last loaded dir
+        return loaded
+
+    async def reload(self, path: Path | None = None) -> LoadedEnsemble:
+        """Load off the event loop, then swap. Concurrent reloads run one at a time."""
+        async with self._reload_lock:
+            return await asyncio.to_thread(self.load_sync, path)

@@ -1,0 +1,71 @@
+"""Server configuration, parsed once at the entry point and passed down (DESIGN.md example 9).
+
+Every field can come from the environment with the ``UQVLA_`` prefix (``UQVLA_TOKEN``,
+``UQVLA_HTTP_PORT`` ...) or from ``uqvla serve`` flags. The object is frozen; a changed
+setting means a new object.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+LOOPBACK_NAMES = ("localhost",)
+
+
+def is_loopback(host: str) -> bool:
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a DNS name other than localhost: assume it is reachable from outside
+
+
+class ServerSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="UQVLA_", frozen=True, extra="forbid")
+
+    ensemble_dir: Path | None = Field(None, description="ensemble directory loaded at start")
+    host: str = "127.0.0.1"
+    http_port: int = Field(8000, ge=0, le=65535, description="0 = ephemeral")
+    grpc_port: int = Field(50051, ge=0, le=65535, description="0 = ephemeral")
+    enable_http: bool = True
+    enable_grpc: bool = True
+    db_path: Path | None = Field(None, description="SQLite file; None = in-memory (tests)")
+    token: str | None = Field(None, description="bearer token guarding mutating calls")
+    allow_insecure_bind: bool = False
+
+    # engine
+    max_batch: int = Field(16, ge=1, description="observations per ensemble pass")
+    max_wait_ms: float = Field(5.0, ge=0.0, description="how long a batch waits to fill")
+    max_queue: int = Field(256, ge=1, description="queued observations before 503")
+    request_timeout_s: float = Field(30.0, gt=0, description="deadline when the client sets none")
+    retry_after_s: float = Field(1.0, gt=0, description="Retry-After sent with 'queue full'")
+
+    # request limits (both front ends)
+    max_request_bytes: int = Field(16 * 1024 * 1024, ge=1024)
+    max_observations_per_request: int = Field(256, ge=1)
+    max_pool_candidates: int = Field(10_000, ge=1)
+
+    # sampling defaults (METHOD.md §2: B = 5, N_s = 10)
+    num_samples: int = Field(5, ge=1, le=256)
+    num_steps: int = Field(10, ge=1, le=1000)
+    noise_mode: str = "two_way"
+
+    log_json: bool = True
+
+    @model_validator(mode="after")
+    def _refuse_open_bind_without_token(self) -> ServerSettings:
+        if not is_loopback(self.host) and not self.token and not self.allow_insecure_bind:
+            raise ValueError(
+                f"host={self.host!r} is not loopback and no token is set: set UQVLA_TOKEN "
+                "(--token) or pass --allow-insecure-bind to serve without authentication"
+            )
+        if self.noise_mode not in ("two_way", "one_way", "shared"):
+            raise ValueError(
+                f"noise_mode must be two_way, one_way or shared, got {self.noise_mode!r}"
+            )
+        return self
