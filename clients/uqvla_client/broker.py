@@ -50,8 +50,6 @@ class ChunkBroker:
     ) -> None:
         if int(execute_first) < 1:
             raise ValueError(f"execute_first: must be >= 1, got {execute_first}")
-        if "seed" in act_kwargs:
-            raise ValueError("seed: pass it to ChunkBroker(seed=...), not through act_kwargs")
         self._client = client
         self.execute_first = int(execute_first)
         self.seed = seed

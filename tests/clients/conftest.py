@@ -242,11 +242,21 @@ def _make_handler(service: StubService):
     return Handler
 
 
+class _QuietServer(ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request, client_address) -> None:
+        # A client that gave up (deadline tests) closes its socket before the stalled reply.
+        import sys
+
+        if not isinstance(sys.exc_info()[1], ConnectionError):
+            super().handle_error(request, client_address)
+
+
 @pytest.fixture
 def stub_http(stub_service: StubService) -> Iterator[str]:
     """A real HTTP server on 127.0.0.1:0 over ``stub_service``; yields its base URL."""
-    server = ThreadingHTTPServer(("127.0.0.1", 0), _make_handler(stub_service))
-    server.daemon_threads = True
+    server = _QuietServer(("127.0.0.1", 0), _make_handler(stub_service))
     thread = threading.Thread(target=server.serve_forever, args=(0.02,), daemon=True)
     thread.start()
     yield f"http://127.0.0.1:{server.server_address[1]}"
