@@ -1,0 +1,130 @@
+"""Fine-tune a SmolVLA member for one acquisition round (METHOD.md §5), LeRobot-native.
+
+Warm start from the member's checkpoint; every training sample picks D_pre with probability
+lambda or the acquired demonstrations D_new^(<=r) with 1 - lambda, then a uniform frame
+(``uqvla.training.sampler.ReplayMixtureSampler``, shared with the default policy). Frames
+come from real LeRobotDataset folders (local roots only) with the action chunk attached by
+LeRobot's ``delta_timestamps`` (``action_is_pad`` marks chunk steps past an episode's end);
+the loss is LeRobot's own ``SmolVLAPolicy.forward`` after its preprocessor. AdamW + cosine
+schedule with warm-up, re-created every call. The result is written as a relocatable LeRobot
+checkpoint the service reloads (``uqvla.policies.lerobot.checkpoint``).
+
+Normalization statistics are kept from the warm-start checkpoint (those of D_pre): changing
+them between rounds would silently shift what the existing weights mean.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import default_collate
+from tqdm.auto import tqdm
+
+from uqvla.policies.lerobot.checkpoint import load_smolvla_checkpoint, save_smolvla_checkpoint
+from uqvla.training.sampler import ReplayMixtureSampler
+from uqvla.training.schedule import make_optimizer
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Paper values: 4,000 steps, batch 32, 200 warm-up steps, lambda = 0.5."""
+
+    steps: int = 4000
+    batch_size: int = 32
+    lr: float = 1e-4
+    weight_decay: float = 1e-10
+    warmup_steps: int = 200
+    grad_clip_norm: float = 10.0
+    lam: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1:
+            raise ValueError("steps and batch_size must be >= 1")
+        if not 0.0 <= self.lam <= 1.0:
+            raise ValueError(f"lam must be in [0, 1], got {self.lam}")
+
+
+def _open_dataset(root: str | Path, chunk_size: int):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"{root}: not a LeRobotDataset folder (no meta/info.json)")
+    # The repo id is only a label here: root exists, so nothing is fetched from the hub.
+    probe = LeRobotDataset(repo_id=f"local/{root.name}", root=root)
+    delta = {"action": [i / probe.fps for i in range(chunk_size)]}
+    return LeRobotDataset(repo_id=f"local/{root.name}", root=root, delta_timestamps=delta)
+
+
+class _Pool:
+    """Several datasets addressed as one row range (all acquired demonstrations so far)."""
+
+    def __init__(self, datasets: Sequence) -> None:
+        self.datasets = list(datasets)
+        self.offsets = np.cumsum([0] + [len(d) for d in self.datasets])
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __getitem__(self, row: int) -> dict:
+        k = int(np.searchsorted(self.offsets, row, side="right") - 1)
+        return self.datasets[k][int(row - self.offsets[k])]
+
+
+def finetune_smolvla(
+    member_dir: str | Path,
+    out_dir: str | Path,
+    pre_roots: Sequence[str | Path],
+    new_roots: Sequence[str | Path] = (),
+    config: FinetuneConfig = FinetuneConfig(),
+    *,
+    device: str | torch.device = "cpu",
+    progress: bool = True,
+) -> dict[str, list[float]]:
+    """One round: warm-start ``member_dir``, train on the replay mixture, write ``out_dir``.
+
+    Returns {"loss": per-step losses, "lr": per-step learning rates}.
+    """
+    loaded = load_smolvla_checkpoint(member_dir, device=device)
+    policy, pre = loaded.policy, loaded.preprocessor
+    chunk = int(policy.config.chunk_size)
+    pre_pool = _Pool([_open_dataset(r, chunk) for r in pre_roots])
+    new_pool = _Pool([_open_dataset(r, chunk) for r in new_roots])
+    sampler = ReplayMixtureSampler(len(pre_pool), len(new_pool), config.lam, config.seed)
+    optimizer, scheduler = make_optimizer(
+        policy, config.lr, config.weight_decay, config.warmup_steps, config.steps
+    )
+    trainable = [p for p in policy.parameters() if p.requires_grad]
+    history: dict[str, list[float]] = {"loss": [], "lr": []}
+    policy.train()
+    with torch.random.fork_rng(devices=[]):  # flow noise / time draws: seeded, caller RNG intact
+        torch.manual_seed(config.seed)
+        for _ in tqdm(range(config.steps), desc="smolvla finetune", disable=not progress):
+            rows = sampler.sample(config.batch_size)
+            items = [
+                pre_pool[int(r)] if r < len(pre_pool) else new_pool[int(r) - len(pre_pool)]
+                for r in rows
+            ]
+            batch = pre(default_collate(items))
+            batch = {
+                k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()
+            }
+            loss, _ = policy.forward(batch)
+            if not math.isfinite(loss.item()):
+                raise FloatingPointError(f"non-finite SmolVLA loss {loss.item()}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(trainable, config.grad_clip_norm)
+            optimizer.step()
+            scheduler.step()
+            history["loss"].append(float(loss.item()))
+            history["lr"].append(float(scheduler.get_last_lr()[0]))
+    policy.eval()
+    save_smolvla_checkpoint(policy, pre, loaded.postprocessor, out_dir, vlm_dir=loaded.vlm_dir)
+    return history
