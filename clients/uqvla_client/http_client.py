@@ -21,6 +21,8 @@ from uqvla_client.sse import SseParser
 from uqvla_client.v1 import uncertainty_pb2 as pb
 
 USER_AGENT = "uqvla-client/0.1"
+# The HTTP analogue of a gRPC deadline: the server stops waiting for the batcher after it.
+TIMEOUT_HEADER = "x-request-timeout"
 
 
 def _headers(token: str | None) -> dict[str, str]:
@@ -32,6 +34,8 @@ def _headers(token: str | None) -> dict[str, str]:
 
 def _request_kwargs(call: Call, timeout: float | None) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"timeout": timeout}
+    if timeout is not None:
+        kwargs["headers"] = {TIMEOUT_HEADER: f"{max(timeout, 1e-3):.3f}"}
     if call.http_method == "GET":
         kwargs["params"] = {k: v for k, v in call.http_query.items() if v}
     else:
