@@ -178,12 +178,14 @@ GAUSSIANS = [
 ]
 
 
+# B * d stays below torch's intra-op parallel grain (32768 elements): on a busy 2-core box
+# multi-threaded elementwise ops are ~50x slower than single-threaded ones.
 @pytest.mark.parametrize("case", range(len(GAUSSIANS)))
 def test_two_way_converges_to_the_symmetric_kl(case: int) -> None:
     mu1, s1, mu2, s2 = (v.double() if torch.is_tensor(v) else v for v in GAUSSIANS[case])
     fields = [gaussian_field(mu1, s1), gaussian_field(mu2, s2)]
     g = torch.Generator().manual_seed(10 + case)
-    x0 = torch.randn(2, 10_000, mu1.numel(), dtype=torch.float64, generator=g)
+    x0 = torch.randn(2, 8_000, mu1.numel(), dtype=torch.float64, generator=g)
     got = float(vfd(fields, x0, num_steps=250))
     want = 0.5 * (gaussian_kl(mu1, s1, mu2, s2) + gaussian_kl(mu2, s2, mu1, s1))
     assert got == pytest.approx(want, rel=0.03)
@@ -192,7 +194,7 @@ def test_two_way_converges_to_the_symmetric_kl(case: int) -> None:
 def test_one_way_converges_to_the_forward_kl() -> None:
     mu1, s1, mu2, s2 = GAUSSIANS[0]
     fields = [gaussian_field(mu1, s1), gaussian_field(mu2, s2)]
-    x0 = torch.randn(2, 10_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
+    x0 = torch.randn(2, 8_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
     kl12, kl21 = gaussian_kl(mu1, s1, mu2, s2), gaussian_kl(mu2, s2, mu1, s1)
     assert abs(kl12 - kl21) > 0.1 * kl12  # the case distinguishes the two directions
     assert float(vfd(fields, x0, num_steps=250, one_way=True)) == pytest.approx(kl12, rel=0.03)
@@ -203,7 +205,7 @@ def test_one_way_converges_to_the_forward_kl() -> None:
 def test_shared_noise_converges_to_the_symmetric_kl() -> None:
     mu1, s1, mu2, s2 = GAUSSIANS[0]
     fields = [gaussian_field(mu1, s1), gaussian_field(mu2, s2)]
-    noise = torch.randn(10_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    noise = torch.randn(8_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
     got = float(vfd(fields, noise.expand(2, *noise.shape), num_steps=250))
     want = 0.5 * (gaussian_kl(mu1, s1, mu2, s2) + gaussian_kl(mu2, s2, mu1, s1))
     assert got == pytest.approx(want, rel=0.03)
@@ -214,6 +216,6 @@ def test_coarse_steps_stay_a_biased_but_finite_estimate() -> None:
     # magnitude as the KL, strictly smaller than the fine-step value for this case.
     mu1, s1, mu2, s2 = GAUSSIANS[0]
     fields = [gaussian_field(mu1, s1), gaussian_field(mu2, s2)]
-    x0 = torch.randn(2, 10_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(6))
+    x0 = torch.randn(2, 8_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(6))
     coarse, fine = float(vfd(fields, x0, num_steps=10)), float(vfd(fields, x0, num_steps=250))
     assert 0.3 * fine < coarse < fine

@@ -1,0 +1,362 @@
+"""Batched ensemble path for real policies (contract 1; METHOD.md §2-3).
+
+One call scores N observations at once:
+
+- each member's ``encode`` runs ONCE for the whole observation batch (or ``contexts`` is reused);
+- the trajectories of all members live stacked in one state ``x`` of shape (N, M*B, H, Dm)
+  (block i = member i's B trajectories), and at every Euler step each member is evaluated
+  ONCE on that whole stack: its own block drives its own trajectories, the other blocks give
+  the cross velocities for the disagreement. Two-way VFD therefore costs exactly M * N_s
+  velocity calls (at s = 0, where kappa = 0, each member only sees its own block);
+- ``actions`` are member 0's first sample of that same integration, so ``act`` pays no
+  second sampling pass.
+
+Noise for observation n comes from its own ``torch.Generator`` seeded from ``seeds[n]``
+(one stream per estimator), drawn one (H, Dm) row at a time, so results do not depend on how
+requests were batched, and ``sample_actions`` with the same seed returns exactly ``actions``.
+Padded model dims (Dm > D) are sliced off before every score. Everything shares the one
+integrator in ``uqvla.flow``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from uqvla.flow import euler_steps
+from uqvla.policies.base import FlowPolicy, ObservationError
+from uqvla.uncertainty import baselines
+from uqvla.uncertainty.vfd import kappa
+from uqvla_client.types import Observation
+
+ESTIMATORS = ("vfd", "action_l2", "ace", "decu", "gu")
+NOISE_MODES = ("two_way", "one_way", "shared")
+ACE_DEFAULT_SAMPLES = 32  # reference default C for ACE
+
+# Independent noise streams per estimator; stream 0 is the VFD / act / sample_actions stream.
+_STREAMS = {"vfd": 0, "action_l2": 1, "ace": 2, "decu": 3, "gu": 4}
+
+
+@dataclass
+class BatchedResult:
+    actions: torch.Tensor  # (N, H, D) env units: member 0's first sample of the VFD integration
+    scores: dict[str, torch.Tensor]  # estimator -> (N,) float64; always has "vfd"
+
+
+# ----------------------------------------------------------------------------------- noise
+
+
+def _generator(seed: int, stream: int) -> torch.Generator:
+    # SeedSequence mixes (seed, stream) into well-separated 64-bit states.
+    state = np.random.SeedSequence([seed, stream]).generate_state(2, dtype=np.uint32)
+    return torch.Generator(device="cpu").manual_seed(int(state[0]) << 32 | int(state[1]))
+
+
+def draw_noise(
+    seeds: Sequence[int], stream: int, rows: int, chunk_len: int, dim: int
+) -> torch.Tensor:
+    """(N, rows, H, Dm) float32 standard normal; observation n uses only seeds[n].
+
+    Rows are drawn one at a time, so row r does not depend on how many rows are drawn.
+    """
+    out = torch.empty(len(seeds), rows, chunk_len, dim)
+    for n, seed in enumerate(seeds):
+        g = _generator(seed, stream)
+        for r in range(rows):
+            out[n, r] = torch.randn(chunk_len, dim, generator=g)
+    return out
+
+
+# ------------------------------------------------------------------------- stacked fields
+
+
+class _StackedField:
+    """Velocity field over the stacked trajectories of several members.
+
+    ``owners[k]`` integrates block k (rows k*R .. (k+1)*R of x). With ``cross=True``, from
+    step 1 on (kappa(0) = 0) every member is evaluated once on the whole stack, and the
+    squared disagreement sum_{j != owner} kappa(s) ||v_owner - v_j||^2 (env dims only, mean
+    over the block's rows) is accumulated per observation. Without it each owner only sees
+    its own block: plain independent sampling, one call per owner per step.
+    """
+
+    def __init__(
+        self,
+        members: Sequence[FlowPolicy],
+        contexts: Sequence[Any],
+        owners: Sequence[int],
+        rows: int,
+        num_steps: int,
+        action_dim: int,
+        cross: bool,
+    ) -> None:
+        self.members, self.contexts, self.owners = members, contexts, list(owners)
+        self.rows, self.num_steps, self.action_dim, self.cross = rows, num_steps, action_dim, cross
+        self.step = 0
+        self.sq_sum: torch.Tensor | None = None  # (N,) float64
+
+    def _block(self, k: int) -> slice:
+        return slice(k * self.rows, (k + 1) * self.rows)
+
+    def __call__(self, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        n, r = x.shape[:2]
+        s_all = s[:, None].expand(n, r)
+        weight = kappa(self.step / self.num_steps)  # the grid value of flow.time_grid
+        self.step += 1
+        if not (self.cross and weight > 0.0):
+            own = [
+                self.members[i].velocity(
+                    self.contexts[i], x[:, self._block(k)], s_all[:, self._block(k)]
+                )
+                for k, i in enumerate(self.owners)
+            ]
+            return torch.cat(own, dim=1)
+        v_all = [m.velocity(c, x, s_all) for m, c in zip(self.members, self.contexts, strict=True)]
+        if self.sq_sum is None:
+            self.sq_sum = torch.zeros(n, dtype=torch.float64, device=x.device)
+        d = self.action_dim
+        for k, i in enumerate(self.owners):
+            blk = self._block(k)
+            mine = v_all[i][:, blk, :, :d]
+            for j, v_j in enumerate(v_all):
+                if j != i:
+                    sq = (mine - v_j[:, blk, :, :d]).to(torch.float64).pow(2).sum(dim=(2, 3))
+                    self.sq_sum = self.sq_sum + weight * sq.mean(dim=1)
+        return torch.cat([v_all[i][:, self._block(k)] for k, i in enumerate(self.owners)], dim=1)
+
+
+def _integrate(field: _StackedField, x0: torch.Tensor, num_steps: int) -> torch.Tensor:
+    ds = 1.0 / num_steps
+    x = x0
+    for _, x_s, v in euler_steps(field, x0, num_steps):
+        x = x_s + v * ds
+    return x
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _check_members(members: Sequence[FlowPolicy], minimum: int) -> tuple[int, int, int]:
+    if len(members) < minimum:
+        raise ValueError(f"members: need at least {minimum}, got {len(members)}")
+    spec = members[0].spec
+    for i, m in enumerate(members[1:], start=1):
+        for name in ("chunk_len", "action_dim", "model_action_dim"):
+            if getattr(m.spec, name) != getattr(spec, name):
+                raise ValueError(
+                    f"members: member {i} has {name}={getattr(m.spec, name)}, "
+                    f"member 0 has {getattr(spec, name)}"
+                )
+    return spec.chunk_len, spec.action_dim, spec.model_action_dim
+
+
+def _check_seeds(seeds: Sequence[int], n: int) -> list[int]:
+    seeds = list(seeds)
+    if len(seeds) != n:
+        raise ValueError(f"seeds: expected one per observation ({n}), got {len(seeds)}")
+    for k, seed in enumerate(seeds):
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seeds: seeds[{k}] must be a non-negative integer, got {seed!r}")
+    return [int(v) for v in seeds]
+
+
+def _positive(name: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name}: must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _eef_positions(observations: Sequence[Observation]) -> torch.Tensor:
+    out = []
+    for k, obs in enumerate(observations):
+        state = np.asarray(obs.state, dtype=np.float64).reshape(-1)
+        if state.shape[0] < 3:
+            raise ObservationError(
+                "observation.state", f"observation {k}: ACE needs the eef position in state[:3]"
+            )
+        out.append(state[:3])
+    return torch.from_numpy(np.stack(out))
+
+
+# ------------------------------------------------------------------------------- public
+
+
+def score_batch(
+    members: Sequence[FlowPolicy],
+    observations: Sequence[Observation],
+    seeds: Sequence[int],
+    *,
+    num_samples: int = 5,
+    num_steps: int = 10,
+    noise_mode: str = "two_way",
+    estimators: Sequence[str] = ("vfd",),
+    num_baseline_samples: int | None = None,
+    contexts: Sequence[Any] | None = None,
+) -> BatchedResult:
+    """Actions and uncertainty scores for N observations (contract 1).
+
+    num_samples: B, VFD noise samples per member. num_steps: N_s Euler steps.
+    noise_mode: "two_way" (each member its own noise), "one_way" (disagreement only along
+    member 0's trajectories), "shared" (every member starts from the same B samples).
+    estimators: any of ESTIMATORS; "vfd" is always computed. num_baseline_samples: C for the
+    baselines (default B, and 32 for ACE). contexts: one encoding per member for these
+    observations, reused instead of calling ``encode``.
+    """
+    m = len(members)
+    h, d, dm = _check_members(members, minimum=2)
+    n = len(observations)
+    if n < 1:
+        raise ValueError("observations: need at least one observation")
+    seeds = _check_seeds(seeds, n)
+    b = _positive("num_samples", num_samples)
+    num_steps = _positive("num_steps", num_steps)
+    if noise_mode not in NOISE_MODES:
+        raise ValueError(f"noise_mode: must be one of {NOISE_MODES}, got {noise_mode!r}")
+    unknown = [e for e in estimators if e not in ESTIMATORS]
+    if unknown:
+        raise ValueError(f"estimators: unknown {unknown}; known: {ESTIMATORS}")
+    if num_baseline_samples is not None:
+        num_baseline_samples = _positive("num_baseline_samples", num_baseline_samples)
+    if contexts is not None and len(contexts) != m:
+        raise ValueError(f"contexts: expected one per member ({m}), got {len(contexts)}")
+    device = members[0].device
+
+    with torch.no_grad():
+        ctxs = (
+            list(contexts)
+            if contexts is not None
+            else [mem.encode(observations) for mem in members]
+        )
+
+        # --- VFD, and the act sample, from one stacked integration -------------------------
+        if noise_mode == "two_way":
+            owners = list(range(m))
+            x0 = draw_noise(seeds, _STREAMS["vfd"], m * b, h, dm)
+        elif noise_mode == "shared":
+            owners = list(range(m))
+            x0 = draw_noise(seeds, _STREAMS["vfd"], b, h, dm).repeat(1, m, 1, 1)
+        else:
+            owners = [0]
+            x0 = draw_noise(seeds, _STREAMS["vfd"], b, h, dm)
+        field = _StackedField(members, ctxs, owners, b, num_steps, d, cross=True)
+        x1 = _integrate(field, x0.to(device), num_steps)
+        sq = field.sq_sum if field.sq_sum is not None else torch.zeros(n, dtype=torch.float64)
+        scores = {"vfd": (sq / (len(owners) * (m - 1) * num_steps)).cpu()}
+        actions = members[0].to_env_actions(x1[:, 0])
+
+        # --- baselines ---------------------------------------------------------------------
+        c = num_baseline_samples or b
+        if "action_l2" in estimators:
+            if noise_mode == "two_way" and c == b:
+                ends = x1  # every member's B samples from independent noise: reuse them
+            else:
+                ends = _sample(members, ctxs, seeds, "action_l2", c, num_steps, shared=False)
+            chunks = torch.stack(
+                [mem.to_env_actions(ends[:, i * c : (i + 1) * c]) for i, mem in enumerate(members)],
+                dim=1,
+            )
+            scores["action_l2"] = baselines.action_l2(chunks).cpu()
+        if "gu" in estimators:
+            if noise_mode == "shared" and c == b:
+                ends = x1  # all members from the same noise: reuse them
+            else:
+                ends = _sample(members, ctxs, seeds, "gu", c, num_steps, shared=True)
+            chunks = torch.stack(
+                [mem.to_env_actions(ends[:, i * c : (i + 1) * c]) for i, mem in enumerate(members)],
+                dim=1,
+            )
+            scores["gu"] = baselines.gu(chunks).cpu()
+        if "decu" in estimators:
+            scores["decu"] = _decu(members, ctxs, seeds, c, num_steps, d).cpu()
+        if "ace" in estimators:
+            c_ace = num_baseline_samples or ACE_DEFAULT_SAMPLES
+            ends = _sample(members[:1], ctxs[:1], seeds, "ace", c_ace, num_steps, shared=False)
+            chunks = members[0].to_env_actions(ends)
+            scores["ace"] = baselines.ace(
+                chunks, _eef_positions(observations).to(chunks.device)
+            ).cpu()
+    return BatchedResult(actions=actions, scores=scores)
+
+
+def _sample(
+    members: Sequence[FlowPolicy],
+    ctxs: Sequence[Any],
+    seeds: Sequence[int],
+    estimator: str,
+    c: int,
+    num_steps: int,
+    shared: bool,
+) -> torch.Tensor:
+    """C samples per member, stacked (N, M*C, H, Dm): one call per member per step."""
+    m = len(members)
+    h, dm = members[0].spec.chunk_len, members[0].spec.model_action_dim
+    rows = c if shared else m * c
+    x0 = draw_noise(seeds, _STREAMS[estimator], rows, h, dm)
+    if shared:
+        x0 = x0.repeat(1, m, 1, 1)
+    field = _StackedField(
+        members, ctxs, range(m), c, num_steps, members[0].spec.action_dim, cross=False
+    )
+    return _integrate(field, x0.to(members[0].device), num_steps)
+
+
+def _decu(
+    members: Sequence[FlowPolicy],
+    ctxs: Sequence[Any],
+    seeds: Sequence[int],
+    c: int,
+    num_steps: int,
+    action_dim: int,
+) -> torch.Tensor:
+    """Member 0 integrates on the usual grid to s_b (a last partial step lands exactly on
+    s_b), then every member's velocity is evaluated there."""
+    s_b = baselines.DECU_BRANCH_TIME
+    h, dm = members[0].spec.chunk_len, members[0].spec.model_action_dim
+    x0 = draw_noise(seeds, _STREAMS["decu"], c, h, dm).to(members[0].device)
+    field = _StackedField(members[:1], ctxs[:1], [0], c, num_steps, action_dim, cross=False)
+    ds = 1.0 / num_steps
+    x_b = x0
+    for s, x_s, v in euler_steps(field, x0, num_steps):
+        if s + ds > s_b:  # s_b < 1 = the end of the last step, so this always triggers
+            x_b = x_s + v * (s_b - s)
+            break
+    s_all = torch.full(x_b.shape[:2], s_b, dtype=x_b.dtype, device=x_b.device)
+    vel = torch.stack(
+        [
+            mem.velocity(ctx, x_b, s_all)[..., :action_dim]
+            for mem, ctx in zip(members, ctxs, strict=True)
+        ],
+        dim=1,
+    )
+    return baselines.decu(vel)
+
+
+def sample_actions(
+    member: FlowPolicy,
+    observations: Sequence[Observation],
+    seeds: Sequence[int],
+    *,
+    num_steps: int = 10,
+) -> torch.Tensor:
+    """(N, H, D) env actions by plain single-member sampling (one encode, N_s calls).
+
+    Uses the same noise stream as ``score_batch``, so with the same seed it returns exactly
+    member 0's ``actions`` of ``score_batch``.
+    """
+    h, _, dm = _check_members([member], minimum=1)
+    n = len(observations)
+    if n < 1:
+        raise ValueError("observations: need at least one observation")
+    seeds = _check_seeds(seeds, n)
+    num_steps = _positive("num_steps", num_steps)
+    with torch.no_grad():
+        ctx = member.encode(observations)
+        x0 = draw_noise(seeds, _STREAMS["vfd"], 1, h, dm).to(member.device)
+        field = _StackedField(
+            [member], [ctx], [0], 1, num_steps, member.spec.action_dim, cross=False
+        )
+        return member.to_env_actions(_integrate(field, x0, num_steps)[:, 0])
