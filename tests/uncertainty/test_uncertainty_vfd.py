@@ -19,6 +19,16 @@ from uqvla.uncertainty import kappa, vfd
 # ---------------------------------------------------------------------------- linear fields
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _single_thread():
+    # On a busy 2-core box intra-op threads oversubscribe the CPU and these small tensor
+    # ops run ~20x slower; one thread is the fast setting. Restored after the module.
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 def linear_field(a: float, b: np.ndarray):
     """v(x, s) = a x + b s, with x: (N, *E), s: (N,), b broadcast over E."""
     b_t = torch.as_tensor(b, dtype=torch.float64)
@@ -219,3 +229,19 @@ def test_coarse_steps_stay_a_biased_but_finite_estimate() -> None:
     x0 = torch.randn(2, 8_000, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(6))
     coarse, fine = float(vfd(fields, x0, num_steps=10)), float(vfd(fields, x0, num_steps=250))
     assert 0.3 * fine < coarse < fine
+
+
+def test_action_dim_scores_only_the_leading_dims_of_the_last_axis() -> None:
+    # Linear fields act elementwise, so the first two dims evolve independently of the third
+    # (a "padded" dim where the members disagree a lot): the sliced score is the exact value
+    # of the 2-dim problem.
+    params = [
+        (a, np.concatenate([b[:, :2], np.full((2, 1), 50.0 * k)], axis=1))
+        for k, (a, b) in enumerate(LINEAR_PARAMS[:2])
+    ]
+    x0 = np.random.default_rng(7).normal(size=(2, 5, 2, 3))
+    fields = [linear_field(a, b) for a, b in params]
+    got = vfd(fields, torch.from_numpy(x0), num_steps=10, action_dim=2)
+    sliced = [(a, b[:, :2]) for a, b in params]
+    assert float(got) == pytest.approx(linear_exact_vfd(sliced, x0[..., :2], 10, False), rel=1e-10)
+    assert float(vfd(fields, torch.from_numpy(x0), num_steps=10)) > 10 * float(got)

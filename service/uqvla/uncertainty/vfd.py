@@ -19,6 +19,7 @@ def vfd(
     x0: torch.Tensor,
     num_steps: int = 10,
     one_way: bool = False,
+    action_dim: int | None = None,
 ) -> torch.Tensor:
     """VFD estimate for one conditioning input.
 
@@ -30,6 +31,9 @@ def vfd(
         1 / (M (M-1) N_s) * mean_B sum_{i != j} sum_l kappa(s_l) ||v^i - v^j||^2
     (with one_way, only i = 0 contributes and the normaliser is (M-1) N_s).
     Norms are squared L2 over all entries of E, not divided by dimension.
+    action_dim: if given, only the first ``action_dim`` entries of E's last axis enter the
+        norm (a policy's padded model dims beyond the environment's, METHOD.md §1); the
+        trajectories still evolve in every dim.
     """
     m = len(fields)
     if m < 2:
@@ -49,7 +53,10 @@ def vfd(
             for j in range(m):
                 if j == i:
                     continue
-                diff = (v_i - fields[j](x_s, s_vec)).flatten(1)
+                diff = v_i - fields[j](x_s, s_vec)
+                if action_dim is not None:
+                    diff = diff[..., :action_dim]
+                diff = diff.flatten(1)
                 total = total + w * diff.pow(2).sum(dim=1).mean()
     pairs = len(owners) * (m - 1)
     return total / (pairs * num_steps)
