@@ -375,3 +375,87 @@ def test_queue_full_sheds_then_retry_after_recovers(ensemble) -> None:
             with make(RetryPolicy(max_attempts=50, initial_backoff=0.01, max_backoff=0.1)) as c:
                 results = flood(c)
             assert not [r for r in results if isinstance(r, ServiceError)]
+
+
+@pytest.mark.parametrize("transport", ["http", "grpc"])
+def test_watch_idle_timeout_ends_the_stream(clients, transport) -> None:
+    start = time.monotonic()
+    events = list(clients[transport].watch(episode_id=_uid("quiet"), timeout=0.5))
+    elapsed = time.monotonic() - start
+    assert events == [] and 0.4 <= elapsed < 5.0
+
+
+def test_every_async_method_matches_its_sync_twin(server, clients) -> None:
+    """The async clients over both transports: each method once, results checked against the
+    sync gRPC client on the same server (reads equal, writes visible)."""
+    sync = clients["grpc"]
+    task = _uid("atask")
+
+    async def exercise(client, name: str) -> dict:
+        out: dict = {}
+        async with client:
+            pool = _uid(f"apool-{name}")
+            out["register"] = await client.register_pool(pool, _candidates(2))
+            out["get_pool"] = await client.get_pool(pool)
+            out["list_pools"] = [p["pool_id"] for p in await client.list_pools()]
+            out["dry"] = await client.select_queries(pool, 2, seed=3, commit=False)
+            batch = await client.select_queries(pool, 2, seed=3, commit=True)
+            queries = await client.list_queries(status="pending", pool_id=pool)
+            out["queries"] = sorted(q["query_id"] for q in queries)
+            out["batch"] = sorted(q["query_id"] for q in batch["queries"])
+            out["recorded"] = await client.mark_recorded(queries[0]["query_id"], "ref")
+            ep = _uid(f"aep-{name}")
+            await client.act(obs(500, episode_id=ep, task_id=task), seed=1)
+            out["episode"] = await client.get_episode(ep)
+            out["closed"] = await client.close_episode(ep, True, task)
+            out["episodes"] = [e["episode_id"] for e in await client.list_episodes(task_id=task)]
+            out["set"] = await client.set_threshold(task, 0.25, window=2)
+            out["thresholds"] = await client.list_thresholds(task)
+            out["calibrated"] = await client.calibrate(task, quantile=0.9)
+            out["pool_id"], out["ep"] = pool, ep
+
+            got: list[dict] = []
+
+            async def follow():
+                async for event in client.watch(episode_id=ep + "-w", timeout=10.0):
+                    got.append(event)
+                    return
+
+            watcher = asyncio.create_task(follow())
+            step = 0
+            while not watcher.done() and step < 100:
+                await client.act(obs(600 + step, episode_id=ep + "-w", step=step), seed=step)
+                step += 1
+                await asyncio.sleep(0.05)
+            await asyncio.wait_for(watcher, 10.0)
+            out["watched"] = got
+            out["quiet"] = [e async for e in client.watch(episode_id=_uid("q"), timeout=0.3)]
+        return out
+
+    async def main():
+        return {
+            "http": await exercise(
+                AsyncHttpClient(server.http_url, token=TOKEN, retry=FAST), "http"
+            ),
+            "grpc": await exercise(
+                AsyncGrpcClient(server.grpc_address, token=TOKEN, retry=FAST), "grpc"
+            ),
+        }
+
+    for name, out in asyncio.run(main()).items():
+        pool = out["pool_id"]
+        assert out["register"]["num_candidates"] == 4
+        assert out["get_pool"] == sync.get_pool(pool) and pool in out["list_pools"]
+        assert (
+            out["dry"]["task_weights"]
+            == sync.select_queries(pool, 2, seed=3, commit=False)["task_weights"]
+        )
+        assert out["queries"] == out["batch"]
+        assert out["recorded"]["status"] == "recorded"
+        assert out["episode"] == sync.get_episode(out["ep"]) | {"status": "open", "success": False}
+        assert out["closed"]["status"] == "closed" and out["ep"] in out["episodes"]
+        assert out["set"]["threshold"] == 0.25 and out["set"]["window"] == 2
+        assert out["calibrated"][0]["task_id"] == task
+        assert out["watched"][0]["episode_id"] == out["ep"] + "-w", name
+        assert out["quiet"] == []
+    assert out["thresholds"] and out["thresholds"][0]["task_id"] == task
