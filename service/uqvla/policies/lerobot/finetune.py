@@ -57,9 +57,11 @@ def _open_dataset(root: str | Path, chunk_size: int):
     if not (root / "meta" / "info.json").is_file():
         raise FileNotFoundError(f"{root}: not a LeRobotDataset folder (no meta/info.json)")
     # The repo id is only a label here: root exists, so nothing is fetched from the hub.
-    probe = LeRobotDataset(repo_id=f"local/{root.name}", root=root)
-    delta = {"action": [i / probe.fps for i in range(chunk_size)]}
-    return LeRobotDataset(repo_id=f"local/{root.name}", root=root, delta_timestamps=delta)
+    # video_backend="pyav": contract-6 datasets store images, never videos, so the
+    # (optional, often unloadable) torchcodec backend is not probed.
+    kw = {"repo_id": f"local/{root.name}", "root": root, "video_backend": "pyav"}
+    fps = LeRobotDataset(**kw).fps
+    return LeRobotDataset(**kw, delta_timestamps={"action": [i / fps for i in range(chunk_size)]})
 
 
 class _Pool:

@@ -39,6 +39,7 @@ from uqvla.policies.lerobot.prefix_stats import language_perplexity, mean_token_
 from uqvla_client.types import Observation
 
 KIND = "lerobot.smolvla"
+_MAX_SHAPES = 4  # repeated KV caches kept per context (one per trajectory count R)
 MEMBER_OPTIONS_FILE = (
     "uqvla_member.json"  # optional: {"camera_map": {"observation.images.X": "cam"}}
 )
@@ -75,10 +76,12 @@ class SmolVLAContext:
     def expanded(self, repeats: int) -> tuple[torch.Tensor, Any]:
         """Prefix masks and KV cache repeated over R trajectories, built once per R.
 
-        Only the latest R is kept: VFD calls one shape M*B for all steps, act one shape.
+        A VFD call uses two shapes (B rows at s = 0, where only own blocks are evaluated,
+        then M * B), so a few shapes are kept; the oldest is dropped beyond ``_MAX_SHAPES``.
         """
         if repeats not in self._expanded:
-            self._expanded.clear()
+            if len(self._expanded) >= _MAX_SHAPES:
+                self._expanded.pop(next(iter(self._expanded)))
             masks = self.prefix_pad_masks.repeat_interleave(repeats, dim=0)
             self._expanded[repeats] = (masks, _repeat_cache(self.cache, repeats))
         return self._expanded[repeats]

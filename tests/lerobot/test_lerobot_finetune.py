@@ -1,0 +1,57 @@
+"""One fine-tuning round of a SmolVLA member on real (tiny) LeRobotDataset folders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import make_observations
+from safetensors.torch import load_file
+
+from uqvla.policies.lerobot import SmolVLAMember
+from uqvla.policies.lerobot.finetune import FinetuneConfig, _Pool, finetune_smolvla
+from uqvla.training.synthetic import make_synthetic_dataset
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("smolvla_data")
+    pre = make_synthetic_dataset(root / "pre", num_episodes=2, episode_len=8, seed=0)
+    new = make_synthetic_dataset(root / "new", num_episodes=1, episode_len=8, seed=1)
+    return pre, new
+
+
+def test_one_round_writes_a_reloadable_checkpoint(tmp_path, tiny_ensemble_dir, datasets) -> None:
+    member_dir = tiny_ensemble_dir / "member_0"
+    out = tmp_path / "round_1"
+    cfg = FinetuneConfig(steps=3, batch_size=4, warmup_steps=1, lam=0.5, seed=0)
+    history = finetune_smolvla(member_dir, out, [datasets[0]], [datasets[1]], cfg, progress=False)
+    assert len(history["loss"]) == 3 and all(torch.isfinite(torch.tensor(history["loss"])))
+    before, after = (
+        load_file(member_dir / "model.safetensors"),
+        load_file(out / "model.safetensors"),
+    )
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    # warm start + train_expert_only: the action expert moved, the frozen VLM did not
+    assert any(k.startswith("model.action_out_proj") for k in changed)
+    assert not any(k.startswith("model.vlm_with_expert.vlm.") for k in changed)
+    reloaded = SmolVLAMember.from_checkpoint(out)
+    ctx = reloaded.encode(make_observations(1))
+    v = reloaded.velocity(ctx, torch.zeros(1, 1, 50, 32), torch.zeros(1, 1))
+    assert torch.isfinite(v).all()
+    # normalization statistics are kept from the warm start (D_pre's)
+    old = SmolVLAMember.from_checkpoint(member_dir).postprocessor.steps[0].stats["action"]["mean"]
+    np.testing.assert_array_equal(reloaded.postprocessor.steps[0].stats["action"]["mean"], old)
+
+
+def test_pool_concatenates_datasets(datasets) -> None:
+    from uqvla.policies.lerobot.finetune import _open_dataset
+
+    pool = _Pool([_open_dataset(d, 50) for d in datasets])
+    assert len(pool) == 16 + 8
+    item = pool[20]  # 4th frame of the second dataset
+    assert item["action"].shape == (50, 7)
+    assert bool(item["action_is_pad"][-1])  # chunk runs past the 8-frame episode
+    assert int(item["frame_index"]) == 4

@@ -1,0 +1,47 @@
+"""`act` and `score` through the real service (HTTP + gRPC on loopback) with two tiny
+SmolVLA members loaded from an ensemble.json naming LeRobot checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import make_observations
+
+import uqvla.policies.lerobot  # noqa: F401  (registers the "lerobot.smolvla" member kind)
+from uqvla.ensemble import load_ensemble
+from uqvla.policies.lerobot import SmolVLAMember
+from uqvla.server.launch import serve_in_thread
+from uqvla.server.settings import ServerSettings
+from uqvla.uncertainty.batched import score_batch
+from uqvla_client import connect
+
+
+@pytest.fixture(scope="module")
+def server(tiny_ensemble_dir):
+    settings = ServerSettings(
+        ensemble_dir=tiny_ensemble_dir, http_port=0, grpc_port=0, num_samples=2, num_steps=4
+    )
+    handle = serve_in_thread(settings)
+    yield handle
+    handle.stop()
+
+
+def test_load_ensemble_gives_smolvla_members(tiny_ensemble_dir) -> None:
+    ens = load_ensemble(tiny_ensemble_dir)
+    assert len(ens) == 2 and all(isinstance(m, SmolVLAMember) for m in ens.members)
+    assert ens.spec.kind == "lerobot.smolvla" and ens.version == "tiny-smolvla"
+
+
+def test_act_and_score_over_http_and_grpc(server, tiny_members) -> None:
+    obs = make_observations(2, seed=21)
+    expected = score_batch(tiny_members, obs, [5, 6], num_samples=2, num_steps=4)
+    for url in (server.http_url, "grpc://" + server.grpc_address):
+        with connect(url, timeout=60) as client:
+            info = client.model_info()
+            assert "lerobot.smolvla" in str(info)
+            res = client.act(obs[0], seed=5)
+            assert res.actions.shape == (50, 7) and res.actions.dtype == np.float32
+            assert res.vfd == pytest.approx(float(expected.scores["vfd"][0]), rel=1e-4)
+            np.testing.assert_allclose(res.actions, expected.actions[0].numpy(), atol=1e-4)
+            scores = client.score(obs, seed=5)
+            assert len(scores) == 2 and all(s["vfd"] > 0 for s in scores)
