@@ -54,7 +54,7 @@ class EngineResult:
     batch_size: int
 
 
-@dataclass
+@dataclass(eq=False)  # identity: items hold arrays
 class _Item:
     observations: Sequence[Any]
     seeds: Sequence[int]
@@ -162,7 +162,11 @@ class Engine:
         try:
             return await asyncio.wait_for(asyncio.shield(item.future), timeout_s)
         except TimeoutError:
-            item.future.cancel()  # the step skips it if it has not started yet
+            item.future.cancel()
+            if item in self._pending:  # not started: free its queue slot now
+                self._pending.remove(item)
+                self._queued_obs -= item.size
+                self._observer.on_queue_depth(self._queued_obs)
             raise DeadlineExceeded(f"no result within the {timeout_s:.3f} s deadline") from None
 
     # ---- the scheduler step ----------------------------------------------------------

@@ -91,8 +91,11 @@ def as_service_error(exc: BaseException) -> ServiceError:
     if isinstance(exc, ServiceError):
         return exc
     if isinstance(exc, WireError | ObservationError):
-        # codec / policy messages already start with "<field>: "; keep them verbatim
-        return InvalidArgument(str(exc), field=exc.field)
+        text = str(exc)
+        prefix = f"{exc.field}: "  # codec / policy messages start with "<field>: "
+        return InvalidArgument(
+            text[len(prefix) :] if text.startswith(prefix) else text, field=exc.field
+        )
     return ServiceError(f"internal error: {type(exc).__name__}: {exc}")
 
 
@@ -102,13 +105,11 @@ def row_for(err: ServiceError) -> ErrorRow:
 
 def error_body(err: ServiceError) -> dict:
     """HTTP JSON body: {"error": {"code", "field", "message"}} (contract 3)."""
-    return {"error": {"code": row_for(err).wire_code, "field": err.field, "message": err.message}}
+    return {
+        "error": {"code": row_for(err).wire_code, "field": err.field, "message": grpc_details(err)}
+    }
 
 
 def grpc_details(err: ServiceError) -> str:
-    """gRPC details string; names the field first so clients can parse it back."""
-    return (
-        f"{err.field}: {err.message}"
-        if err.field and not err.message.startswith(err.field)
-        else err.message
-    )
+    """The message both transports send: "<field>: <message>" so it always names the field."""
+    return f"{err.field}: {err.message}" if err.field else err.message

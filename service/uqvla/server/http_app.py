@@ -15,6 +15,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, PlainTextResponse, Response, StreamingResponse
 
+from uqvla.policies.base import ObservationError
 from uqvla.server import json_checks
 from uqvla.server.auth import check_bearer
 from uqvla.server.errors import (
@@ -29,6 +30,7 @@ from uqvla.server.openapi_schema import add_message
 from uqvla.server.services import Services
 from uqvla.server.settings import ServerSettings
 from uqvla_client import codec
+from uqvla_client.codec import WireError
 from uqvla_client.v1 import uncertainty_pb2 as pb
 
 log = logging.getLogger("uqvla.server.http")
@@ -109,6 +111,11 @@ def create_app(services: Services, settings: ServerSettings) -> FastAPI:
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
         return _error_response(exc)
+
+    @app.exception_handler(WireError)
+    @app.exception_handler(ObservationError)
+    async def _field_error(_request: Request, exc: Exception) -> JSONResponse:
+        return _error_response(as_service_error(exc))
 
     @app.exception_handler(Exception)
     async def _unexpected(_request: Request, exc: Exception) -> JSONResponse:

@@ -18,45 +18,41 @@ from uqvla_client.v1 import uncertainty_pb2 as pb
 
 def _vector(t: pb.Tensor, dim: int, field: str) -> np.ndarray:
     if t.dtype != "float32":
-        raise InvalidArgument(
-            f"{field}: dtype must be float32, got {t.dtype!r}", field=f"{field}.dtype"
-        )
+        raise InvalidArgument(f"dtype must be float32, got {t.dtype!r}", field=f"{field}.dtype")
     arr = codec.tensor_from_pb(t, field)
     if arr.shape != (dim,):
         raise InvalidArgument(
-            f"{field}: shape must be [{dim}], got {list(arr.shape)}", field=f"{field}.shape"
+            f"shape must be [{dim}], got {list(arr.shape)}", field=f"{field}.shape"
         )
     if not np.all(np.isfinite(arr)):
-        raise InvalidArgument(f"{field}: contains NaN or Inf", field=field)
+        raise InvalidArgument("contains NaN or Inf", field=field)
     return arr
 
 
 def observation(msg: pb.Observation, spec: PolicySpec, field: str = "observation") -> Observation:
     """Validate ``msg`` against ``spec`` and decode it; errors name ``field``'s sub-field."""
     if not msg.HasField("state"):
-        raise InvalidArgument(f"{field}.state: missing", field=f"{field}.state")
+        raise InvalidArgument("missing", field=f"{field}.state")
     state = _vector(msg.state, spec.state_dim, f"{field}.state")
     features = None
     if spec.feature_dim > 0:
         if not msg.HasField("features"):
-            raise InvalidArgument(f"{field}.features: missing", field=f"{field}.features")
+            raise InvalidArgument("missing", field=f"{field}.features")
         features = _vector(msg.features, spec.feature_dim, f"{field}.features")
     images = {}
     for cam in spec.cameras:
         name = f"{field}.images[{cam}]"
         if cam not in msg.images:
-            raise InvalidArgument(f"{name}: camera missing (got {sorted(msg.images)})", field=name)
+            raise InvalidArgument(f"camera missing (got {sorted(msg.images)})", field=name)
     for cam, t in msg.images.items():
         name = f"{field}.images[{cam}]"
         if cam not in spec.cameras:
             continue  # extra cameras are ignored, not decoded
         if t.dtype != "uint8":
-            raise InvalidArgument(
-                f"{name}: dtype must be uint8, got {t.dtype!r}", field=f"{name}.dtype"
-            )
+            raise InvalidArgument(f"dtype must be uint8, got {t.dtype!r}", field=f"{name}.dtype")
         if len(t.shape) != 3 or t.shape[2] != 3 or t.shape[0] < 1 or t.shape[1] < 1:
             raise InvalidArgument(
-                f"{name}: shape must be [H, W, 3], got {list(t.shape)}", field=f"{name}.shape"
+                f"shape must be [H, W, 3], got {list(t.shape)}", field=f"{name}.shape"
             )
         images[cam] = codec.tensor_from_pb(t, name)
     return Observation(
