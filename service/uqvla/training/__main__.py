@@ -1,0 +1,5 @@
+import sys
+
+from uqvla.training.cli import main
+
+sys.exit(main())

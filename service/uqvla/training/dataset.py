@@ -1,0 +1,189 @@
+"""Load LeRobotDataset v3 folders (contract 6 keys) into in-memory frame tables.
+
+Training reads whole columns once instead of calling ``__getitem__`` per frame: numeric
+columns come straight out of the Arrow table, and camera images (stored as PNG by the
+"image" dtype) are decoded once, resized to the policy's input size and cached as uint8, so
+small image datasets train at the speed of the model and a low-dim dataset never touches
+an image. Action chunks are built on the fly from the per-frame actions (see ``chunks``).
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import torch
+from PIL import Image
+from tqdm.auto import tqdm
+
+from uqvla.policies.default.encoders import resize_uint8
+
+STATE_KEY = "observation.state"
+FEATURES_KEY = "observation.features"
+ACTION_KEY = "action"
+IMAGE_PREFIX = "observation.images."
+
+
+@dataclass
+class FrameTable:
+    """All frames of one dataset folder, in file order (episodes are contiguous)."""
+
+    root: str
+    state: np.ndarray  # (F, S) float32
+    features: np.ndarray  # (F, Fd) float32, Fd = 0 when the dataset has none
+    actions: np.ndarray  # (F, D) float32
+    episode_end: np.ndarray  # (F,) int64: exclusive end row of each frame's episode
+    task_index: np.ndarray  # (F,) int64 into ``tasks``
+    tasks: list[str]
+    images: dict[str, np.ndarray] = field(default_factory=dict)  # cam -> (F, H, W, 3) uint8
+
+    def __len__(self) -> int:
+        return self.state.shape[0]
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(self.images)
+
+
+def _column(table: pa.Table, key: str, root: str | Path) -> np.ndarray:
+    if key not in table.column_names:
+        raise ValueError(f"dataset {root}: missing feature {key!r} (has {table.column_names})")
+    col = table.column(key).combine_chunks()
+    if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
+        values = col.flatten().to_numpy(zero_copy_only=False)
+        return values.reshape(len(col), -1).astype(np.float32)
+    return col.to_numpy(zero_copy_only=False)
+
+
+def _decode_images(
+    table: pa.Table, key: str, size: tuple[int, int], root: str | Path, progress: bool
+) -> np.ndarray:
+    cells = table.column(key).to_pylist()  # [{"bytes": b"...png", "path": ...}, ...]
+    out = np.empty((len(cells), *size, 3), np.uint8)
+    for i, cell in enumerate(tqdm(cells, desc=f"decode {key}", disable=not progress, leave=False)):
+        if cell.get("bytes"):
+            img = Image.open(io.BytesIO(cell["bytes"]))
+        else:
+            img = Image.open(Path(root) / cell["path"])
+        arr = torch.from_numpy(np.array(img.convert("RGB")))[None]
+        out[i] = resize_uint8(arr, size)[0].numpy()
+    return out
+
+
+def load_frames(
+    root: str | Path,
+    *,
+    cameras: Sequence[str] = (),
+    image_size: tuple[int, int] = (128, 128),
+    use_features: bool = True,
+    repo_id: str | None = None,
+    progress: bool = True,
+) -> FrameTable:
+    """Read a LeRobotDataset folder (local ``root`` only, never the hub)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").is_file():
+        raise FileNotFoundError(f"{root} is not a LeRobotDataset folder (no meta/info.json)")
+    ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root, video_backend="pyav")
+    table = ds.hf_dataset.data.table  # Arrow table, no per-row transforms
+    episode = _column(table, "episode_index", root).astype(np.int64)
+    if len(episode) and np.any(np.diff(episode) < 0):
+        order = np.argsort(episode, kind="stable")  # keep each episode's rows contiguous
+        table = table.take(pa.array(order))
+        episode = episode[order]
+    # Episode boundaries: the row where each episode's run of rows ends.
+    change = np.flatnonzero(np.diff(episode)) + 1
+    ends = np.append(change, len(episode))
+    starts = np.insert(change, 0, 0)
+    episode_end = np.repeat(ends, ends - starts).astype(np.int64)
+    has_features = use_features and FEATURES_KEY in table.column_names
+    images = {
+        cam: _decode_images(table, IMAGE_PREFIX + cam, image_size, root, progress)
+        if IMAGE_PREFIX + cam in table.column_names
+        else None
+        for cam in cameras
+    }
+    missing = [cam for cam, v in images.items() if v is None]
+    if missing:
+        raise ValueError(
+            f"dataset {root}: missing camera feature(s) {[IMAGE_PREFIX + c for c in missing]}"
+        )
+    tasks_df = ds.meta.tasks
+    tasks = [""] * (int(tasks_df["task_index"].max()) + 1 if tasks_df is not None else 0)
+    if tasks_df is not None:
+        for name, idx in zip(tasks_df.index, tasks_df["task_index"], strict=True):
+            tasks[int(idx)] = str(name)
+    n = len(episode)
+    return FrameTable(
+        root=str(root),
+        state=_column(table, STATE_KEY, root),
+        features=_column(table, FEATURES_KEY, root)
+        if has_features
+        else np.zeros((n, 0), np.float32),
+        actions=_column(table, ACTION_KEY, root),
+        episode_end=episode_end,
+        task_index=_column(table, "task_index", root).astype(np.int64),
+        tasks=tasks,
+        images=images,  # type: ignore[arg-type]
+    )
+
+
+def chunks(table: FrameTable, rows: np.ndarray, chunk_len: int) -> tuple[np.ndarray, np.ndarray]:
+    """Action chunks starting at ``rows``: (B, H, D) actions and (B, H) bool "is real" mask.
+
+    Past the episode end the last action is repeated and masked out of the loss (LeRobot's
+    ``action_is_pad`` convention).
+    """
+    idx = rows[:, None] + np.arange(chunk_len)[None, :]
+    end = table.episode_end[rows][:, None]
+    valid = idx < end
+    idx = np.minimum(idx, end - 1)
+    return table.actions[idx], valid
+
+
+def concat_tables(tables: Sequence[FrameTable]) -> FrameTable | None:
+    """One table over several folders (e.g. all of D_new^(<=r)); None for an empty list.
+
+    Rows keep their episodes contiguous; task indices are re-mapped onto one task list.
+    """
+    if not tables:
+        return None
+    if len(tables) == 1:
+        return tables[0]
+    cams = tables[0].cameras
+    for t in tables[1:]:
+        if t.cameras != cams or t.state.shape[1] != tables[0].state.shape[1]:
+            raise ValueError(f"dataset {t.root}: cameras/state differ from {tables[0].root}")
+        if (
+            t.features.shape[1] != tables[0].features.shape[1]
+            or t.actions.shape[1] != tables[0].actions.shape[1]
+        ):
+            raise ValueError(f"dataset {t.root}: feature/action dims differ from {tables[0].root}")
+    tasks: list[str] = []
+    task_index, ends, offset = [], [], 0
+    for t in tables:
+        remap = np.array([_intern(tasks, name) for name in t.tasks] or [0], np.int64)
+        task_index.append(remap[t.task_index])
+        ends.append(t.episode_end + offset)
+        offset += len(t)
+    return FrameTable(
+        root=";".join(t.root for t in tables),
+        state=np.concatenate([t.state for t in tables]),
+        features=np.concatenate([t.features for t in tables]),
+        actions=np.concatenate([t.actions for t in tables]),
+        episode_end=np.concatenate(ends),
+        task_index=np.concatenate(task_index),
+        tasks=tasks,
+        images={c: np.concatenate([t.images[c] for t in tables]) for c in cams},
+    )
+
+
+def _intern(names: list[str], name: str) -> int:
+    if name not in names:
+        names.append(name)
+    return names.index(name)
