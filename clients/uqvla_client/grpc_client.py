@@ -23,6 +23,12 @@ MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # a batch of 128x128 camera pairs is well 
 CHANNEL_OPTIONS = (
     ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
     ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+    # After a failed connect, grpc-core fails RPCs fast until its own reconnect backoff
+    # (default 1 s, growing to 120 s) expires; keep it on the scale of RetryPolicy so the
+    # SDK's retries actually reach a server that has come back.
+    ("grpc.initial_reconnect_backoff_ms", 100),
+    ("grpc.min_reconnect_backoff_ms", 100),
+    ("grpc.max_reconnect_backoff_ms", 2000),
 )
 
 # grpc.health.v1.Health/Check, called without the grpcio-health-checking package: the request
