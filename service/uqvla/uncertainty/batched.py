@@ -108,6 +108,10 @@ class _StackedField:
         weight = kappa(self.step / self.num_steps)  # the grid value of flow.time_grid
         self.step += 1
         if not (self.cross and weight > 0.0):
+            if len(self.owners) == 1:
+                return self.members[self.owners[0]].velocity(
+                    self.contexts[self.owners[0]], x, s_all
+                )
             own = [
                 self.members[i].velocity(
                     self.contexts[i], x[:, self._block(k)], s_all[:, self._block(k)]
@@ -116,17 +120,37 @@ class _StackedField:
             ]
             return torch.cat(own, dim=1)
         v_all = [m.velocity(c, x, s_all) for m, c in zip(self.members, self.contexts, strict=True)]
-        if self.sq_sum is None:
-            self.sq_sum = torch.zeros(n, dtype=torch.float64, device=x.device)
-        d = self.action_dim
-        for k, i in enumerate(self.owners):
-            blk = self._block(k)
-            mine = v_all[i][:, blk, :, :d]
-            for j, v_j in enumerate(v_all):
-                if j != i:
-                    sq = (mine - v_j[:, blk, :, :d]).to(torch.float64).pow(2).sum(dim=(2, 3))
-                    self.sq_sum = self.sq_sum + weight * sq.mean(dim=1)
+        self._accumulate(v_all, weight)
+        if len(self.owners) == 1:
+            return v_all[self.owners[0]]
         return torch.cat([v_all[i][:, self._block(k)] for k, i in enumerate(self.owners)], dim=1)
+
+    def _accumulate(self, v_all: list[torch.Tensor], weight: float) -> None:
+        """Add kappa * sum_{owner i} sum_{j != i} mean_block ||v_i - v_j||^2 per observation.
+
+        ||v_i - v_j||^2 is symmetric, so each unordered pair is differenced once over the rows
+        of every block whose owner is i or j (for two-way M = 2: one difference, all rows).
+        """
+        d = self.action_dim
+        n = v_all[0].shape[0]
+        total = torch.zeros(n, dtype=torch.float64, device=v_all[0].device)
+        m = len(v_all)
+        for i in range(m):
+            for j in range(i + 1, m):
+                blocks = [k for k, o in enumerate(self.owners) if o in (i, j)]
+                if not blocks:
+                    continue
+                if len(blocks) == len(self.owners):
+                    diff = v_all[i][..., :d] - v_all[j][..., :d]  # every row counts
+                else:
+                    rows = torch.cat(
+                        [torch.arange(k * self.rows, (k + 1) * self.rows) for k in blocks]
+                    )
+                    rows = rows.to(v_all[0].device)
+                    diff = v_all[i][:, rows, :, :d] - v_all[j][:, rows, :, :d]
+                total = total + diff.pow(2).sum(dim=(2, 3)).to(torch.float64).sum(dim=1)
+        # Each block's rows are averaged (mean over its B samples).
+        self.sq_sum = (self.sq_sum if self.sq_sum is not None else 0.0) + weight * total / self.rows
 
 
 def _integrate(field: _StackedField, x0: torch.Tensor, num_steps: int) -> torch.Tensor:

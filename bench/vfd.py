@@ -1,0 +1,185 @@
+"""Benchmark: batched VFD vs a naive reference, and act-with-VFD vs plain sampling.
+
+On the default policy (DefaultPolicy, default config: 2 cameras at 128 x 128, H = 50, D = 7),
+an M = 2 ensemble, B = 5, N_s = 10:
+
+1. scoring a batch of 32 observations with ``score_batch`` vs a naive reference that loops
+   over observations, members and samples, re-encodes the observation for every sample and
+   calls the members one state at a time (the structure of the paper's reference code;
+   target: batched >= 5x faster). Both use the same noise; the scores are compared.
+2. one ``act`` (score_batch at batch 1: action + VFD) vs plain single-member sampling
+   (``sample_actions``) at batch 1 (target: <= 2.5x; 2x is the floor for two members).
+
+Weights do not change the cost, so an untrained ensemble is used unless --ensemble is given.
+
+    .venv/bin/python bench/vfd.py [--quick] [--threads 1] [--device cpu] [--ensemble DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from uqvla.ensemble import Ensemble, load_ensemble, make_random_ensemble
+from uqvla.policies.base import FlowPolicy
+from uqvla.policies.default import DefaultPolicyConfig
+from uqvla.uncertainty import sample_actions, score_batch, vfd
+from uqvla.uncertainty.batched import draw_noise
+from uqvla_client.types import Observation
+
+
+def make_observations(n: int, spec, seed: int = 0) -> list[Observation]:
+    rng = np.random.default_rng(seed)
+    h, w = spec.image_size
+    return [
+        Observation(
+            state=rng.normal(size=spec.state_dim).astype(np.float32),
+            instruction="put the black bowl on the plate",
+            images={c: rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8) for c in spec.cameras},
+            features=rng.normal(size=spec.feature_dim) if spec.feature_dim else None,
+        )
+        for _ in range(n)
+    ]
+
+
+def naive_vfd(
+    members: Sequence[FlowPolicy],
+    observations: Sequence[Observation],
+    seeds: Sequence[int],
+    num_samples: int,
+    num_steps: int,
+) -> torch.Tensor:
+    """Reference-code structure: per observation and per sample, re-encode with every member
+    and run the model-agnostic ``vfd`` on that single sample (one state per call)."""
+    spec = members[0].spec
+    m, b = len(members), num_samples
+    noise = draw_noise(seeds, 0, m * b, spec.chunk_len, spec.model_action_dim)
+    noise = noise.reshape(len(seeds), m, b, spec.chunk_len, spec.model_action_dim)
+    noise = noise.to(members[0].device)
+    out = torch.zeros(len(observations), dtype=torch.float64)
+    with torch.no_grad():
+        for n, obs in enumerate(tqdm(observations, desc="naive", leave=False)):
+            total = 0.0
+            for k in range(b):
+                fields = []
+                for member in members:
+                    ctx = member.encode([obs])  # re-encoded for every sample
+                    fields.append(
+                        lambda x, s, mm=member, c=ctx: mm.velocity(c, x[None], s[None])[0]
+                    )
+                x0 = noise[n, :, k : k + 1]  # (M, 1, H, Dm): each member's k-th sample
+                total += float(vfd(fields, x0, num_steps, action_dim=spec.action_dim))
+            out[n] = total / b  # mean over samples of the per-sample estimates
+    return out
+
+
+def timed_pair(
+    fn_a: Callable[[], object],
+    fn_b: Callable[[], object],
+    repeats: int,
+    device: torch.device,
+    warm_b: bool = True,
+) -> tuple[float, float, object, object]:
+    """Median wall times (s) of two functions run alternately (a, b, a, b, ...) so load
+    changes on a shared machine hit both alike; one warm-up run each first (``warm_b=False``
+    skips b's warm-up when b is long enough to warm itself up)."""
+
+    def run(fn: Callable[[], object]) -> tuple[float, object]:
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        out = fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        return time.perf_counter() - t0, out
+
+    fn_a()
+    if warm_b:
+        fn_b()
+    times_a, times_b = [], []
+    out_a = out_b = None
+    for _ in tqdm(range(repeats), desc="repeats", leave=False):
+        t, out_a = run(fn_a)
+        times_a.append(t)
+        t, out_b = run(fn_b)
+        times_b.append(t)
+    return statistics.median(times_a), statistics.median(times_b), out_a, out_b
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--quick", action="store_true", help="fewer repeats")
+    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = default)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--ensemble", default=None, help="ensemble dir (default: untrained M=2)")
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--samples", type=int, default=5)
+    p.add_argument("--steps", type=int, default=10)
+    args = p.parse_args(argv)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+
+    ens: Ensemble = (
+        load_ensemble(args.ensemble, device=device)
+        if args.ensemble
+        else make_random_ensemble(num_members=2, config=DefaultPolicyConfig(), seed=0)
+    )
+    members = [mem.to(device) if isinstance(mem, torch.nn.Module) else mem for mem in ens.members]
+    spec = members[0].spec
+    obs = make_observations(args.batch, spec)
+    seeds = list(range(args.batch))
+    b, steps = args.samples, args.steps
+    rep_naive = 1 if args.quick else 3
+    rep_act = 10 if args.quick else 60
+
+    print(
+        f"default policy: H={spec.chunk_len} D={spec.action_dim} cameras={list(spec.cameras)} "
+        f"{spec.image_size[0]}x{spec.image_size[1]} | M={len(members)} B={b} N_s={steps} "
+        f"N={args.batch} | device={device} torch threads={torch.get_num_threads()}"
+    )
+
+    def batched():
+        return score_batch(members, obs, seeds, num_samples=b, num_steps=steps).scores["vfd"]
+
+    t_batched, t_naive, s_batched, s_naive = timed_pair(
+        batched, lambda: naive_vfd(members, obs, seeds, b, steps), rep_naive, device, warm_b=False
+    )
+    rel = float(((s_batched - s_naive).abs() / s_naive.abs().clamp_min(1e-12)).max())
+
+    one, one_seed = obs[:1], seeds[:1]
+    t_act, t_plain, _, _ = timed_pair(
+        lambda: score_batch(members, one, one_seed, num_samples=b, num_steps=steps),
+        lambda: sample_actions(members[0], one, one_seed, num_steps=steps),
+        rep_act,
+        device,
+    )
+
+    rows = [
+        (f"score {args.batch} obs: batched VFD", t_batched, ""),
+        (f"score {args.batch} obs: naive reference", t_naive, ""),
+        ("  speedup naive / batched", None, f"{t_naive / t_batched:6.1f}x  (target >= 5x)"),
+        ("act batch 1: action + VFD", t_act, ""),
+        ("act batch 1: plain sampling", t_plain, ""),
+        ("  latency ratio act+VFD / plain", None, f"{t_act / t_plain:6.2f}x (target <= 2.5x)"),
+    ]
+    print(f"{'measurement':<40} {'median ms':>10}  ratio")
+    for name, seconds, note in rows:
+        ms = f"{seconds * 1e3:10.2f}" if seconds is not None else " " * 10
+        print(f"{name:<40} {ms}  {note}")
+    print(
+        f"repeats (alternating pairs, medians): score {rep_naive}, act {rep_act}; "
+        f"max rel. difference batched vs naive VFD: {rel:.2e}"
+    )
+
+
+if __name__ == "__main__":
+    main()
