@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from uqvla.flow import euler_steps
+from uqvla.flow import euler_integrate, euler_steps
 from uqvla.policies.base import FlowPolicy, ObservationError
 from uqvla.uncertainty import baselines
 from uqvla.uncertainty.vfd import kappa
@@ -153,14 +153,6 @@ class _StackedField:
         self.sq_sum = (self.sq_sum if self.sq_sum is not None else 0.0) + weight * total / self.rows
 
 
-def _integrate(field: _StackedField, x0: torch.Tensor, num_steps: int) -> torch.Tensor:
-    ds = 1.0 / num_steps
-    x = x0
-    for _, x_s, v in euler_steps(field, x0, num_steps):
-        x = x_s + v * ds
-    return x
-
-
 # --------------------------------------------------------------------------- validation
 
 
@@ -267,7 +259,7 @@ def score_batch(
             owners = [0]
             x0 = draw_noise(seeds, _STREAMS["vfd"], b, h, dm)
         field = _StackedField(members, ctxs, owners, b, num_steps, d, cross=True)
-        x1 = _integrate(field, x0.to(device), num_steps)
+        x1 = euler_integrate(field, x0.to(device), num_steps)
         sq = field.sq_sum if field.sq_sum is not None else torch.zeros(n, dtype=torch.float64)
         scores = {"vfd": (sq / (len(owners) * (m - 1) * num_steps)).cpu()}
         actions = members[0].to_env_actions(x1[:, 0])
@@ -325,7 +317,7 @@ def _sample(
     field = _StackedField(
         members, ctxs, range(m), c, num_steps, members[0].spec.action_dim, cross=False
     )
-    return _integrate(field, x0.to(members[0].device), num_steps)
+    return euler_integrate(field, x0.to(members[0].device), num_steps)
 
 
 def _decu(
@@ -383,4 +375,4 @@ def sample_actions(
         field = _StackedField(
             [member], [ctx], [0], 1, num_steps, member.spec.action_dim, cross=False
         )
-        return member.to_env_actions(_integrate(field, x0, num_steps)[:, 0])
+        return member.to_env_actions(euler_integrate(field, x0, num_steps)[:, 0])
