@@ -1,0 +1,193 @@
+"""Local worker processes (multiprocessing, spawn): the embedded default executor.
+
+Each worker is a long-lived process (environments and connections are cached between jobs)
+talking to the parent over its own pipe. The parent waits on every pipe and every process
+sentinel at once, so a worker that dies (OOM-killed, segfault in the renderer, SIGKILL) is seen
+immediately; its job goes back to the front of the queue and runs on another, freshly started
+worker process. Results are stored by job id, first one wins, so nothing is counted twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
+
+from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
+from uqvla_sim.jobs import EpisodeJob, JobResult, WorkerContext, run_job
+
+JobFn = Callable[..., JobResult]
+
+
+def _worker_main(conn: Connection, job_fn: JobFn) -> None:
+    ctx = WorkerContext()
+
+    def emit(kind: str, job_id: str, data: dict) -> None:
+        conn.send(("event", kind, job_id, data))
+
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                break
+            job, attempt = msg
+            result = job_fn(job, ctx, emit, attempt)
+            conn.send(("result", result))
+    except (EOFError, KeyboardInterrupt, BrokenPipeError):
+        pass
+    finally:
+        ctx.close()
+
+
+@dataclass
+class _Worker:
+    name: str
+    process: mp.process.BaseProcess
+    conn: Connection
+    job: EpisodeJob | None = None
+    attempt: int = 0
+    state: _JobState | None = None
+    dead: bool = False
+
+
+@dataclass
+class _JobState:
+    job: EpisodeJob
+    deaths: list[str] = field(default_factory=list)
+
+
+class LocalProcessExecutor(Executor):
+    def __init__(
+        self,
+        num_workers: int = 2,
+        *,
+        max_retries: int = 1,
+        job_fn: JobFn = run_job,
+        start_method: str = "spawn",
+    ) -> None:
+        super().__init__()
+        if num_workers < 1:
+            raise ValueError("num_workers: must be >= 1")
+        if max_retries < 0:
+            raise ValueError("max_retries: must be >= 0")
+        self.num_workers = num_workers
+        self.max_retries = max_retries
+        self._job_fn = job_fn
+        self._mp = mp.get_context(start_method)
+        self._workers: list[_Worker] = []
+        self._queue: deque[_JobState] = deque()
+        self._results: dict[str, JobResult] = {}
+        self._started = 0
+
+    # ---- public ---------------------------------------------------------------------------
+
+    def worker_pids(self) -> dict[str, int]:
+        return {w.name: w.process.pid for w in self._workers if not w.dead}
+
+    def gather(self, on_event: EventCallback | None = None) -> dict[str, JobResult]:
+        emit = on_event or (lambda kind, job_id, data: None)
+        while self._queue or any(w.job is not None for w in self._workers):
+            self._fill_workers()
+            self._assign(emit)
+            busy = [w for w in self._workers if w.job is not None]
+            waitables = [w.conn for w in busy] + [w.process.sentinel for w in busy]
+            for ready in wait(waitables, timeout=1.0):
+                worker = next(w for w in busy if ready in (w.conn, w.process.sentinel))
+                self._service(worker, emit)
+            for worker in busy:  # a death can be noticed without its sentinel in `ready`
+                if not worker.dead and not worker.process.is_alive():
+                    self._service(worker, emit)
+        return {job_id: self._results[job_id] for job_id in self._submitted}
+
+    def close(self) -> None:
+        for w in self._workers:
+            if not w.dead:
+                with contextlib.suppress(BrokenPipeError, OSError):
+                    w.conn.send(None)
+        for w in self._workers:
+            w.process.join(timeout=10)
+            if w.process.is_alive():
+                w.process.kill()
+                w.process.join()
+            w.conn.close()
+        self._workers.clear()
+
+    # ---- internals ------------------------------------------------------------------------
+
+    def _enqueue(self, job: EpisodeJob) -> None:
+        self._queue.append(_JobState(job))
+
+    def _fill_workers(self) -> None:
+        alive = [w for w in self._workers if not w.dead]
+        self._workers = alive
+        needed = min(self.num_workers, len(alive) + len(self._queue)) - len(alive)
+        for _ in range(max(0, needed)):
+            parent, child = self._mp.Pipe(duplex=True)
+            self._started += 1
+            process = self._mp.Process(
+                target=_worker_main,
+                args=(child, self._job_fn),
+                name=f"uqvla-sim-worker-{self._started}",
+                daemon=True,
+            )
+            process.start()
+            child.close()
+            self._workers.append(_Worker(f"worker-{self._started}", process, parent))
+
+    def _assign(self, emit: EventCallback) -> None:
+        for worker in self._workers:
+            if worker.job is None and not worker.dead and self._queue:
+                state = self._queue.popleft()
+                worker.job = state.job
+                worker.attempt = len(state.deaths) + 1
+                worker.state = state
+                try:
+                    worker.conn.send((state.job, worker.attempt))
+                except (BrokenPipeError, OSError):
+                    self._on_death(worker, emit)
+
+    def _service(self, worker: _Worker, emit: EventCallback) -> None:
+        # Drain everything the worker said before deciding whether it died.
+        try:
+            while worker.conn.poll():
+                msg = worker.conn.recv()
+                if msg[0] == "event":
+                    _, kind, job_id, data = msg
+                    emit(kind, job_id, {**data, "worker_name": worker.name})
+                elif msg[0] == "result":
+                    self._store(msg[1], emit)
+                    worker.job = worker.state = None
+        except (EOFError, OSError):
+            pass
+        if not worker.process.is_alive():
+            self._on_death(worker, emit)
+
+    def _store(self, result: JobResult, emit: EventCallback) -> None:
+        if result.job_id in self._results:  # a late duplicate: the first result stands
+            return
+        self._results[result.job_id] = result
+        if not result.ok:
+            emit("failed", result.job_id, {"error": result.error or {}})
+
+    def _on_death(self, worker: _Worker, emit: EventCallback) -> None:
+        if worker.dead:
+            return
+        worker.dead = True
+        worker.process.join(timeout=1)
+        job, state = worker.job, worker.state
+        worker.job = worker.state = None
+        if job is None or job.job_id in self._results or state is None:
+            return
+        state.deaths.append(
+            f"{worker.name} (pid {worker.process.pid}) exited with code {worker.process.exitcode}"
+        )
+        if len(state.deaths) <= self.max_retries:
+            emit(
+                "retry", job.job_id, {"reason": state.deaths[-1], "attempt": len(state.deaths) + 1}
+            )
+            self._queue.appendleft(state)  # a fresh worker process picks it up
+        else:
+            self._store(dead_worker_result(job, state.deaths), emit)

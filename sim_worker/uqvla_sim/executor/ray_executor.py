@@ -1,0 +1,110 @@
+"""Ray executor: the same job interface, for a cluster (or a local Ray instance).
+
+Each job is one Ray task. Ray re-runs a task whose worker process died (``max_retries``; it
+does not re-run on application errors, which ``run_job`` turns into failed results anyway), on
+a fresh worker process, and an ObjectRef resolves exactly once, so results keyed by job id
+cannot be duplicated. Environments are cached per Ray worker process between tasks. Progress
+events travel back through a ``ray.util.queue.Queue``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
+from uqvla_sim.jobs import EpisodeJob, JobResult, WorkerContext, run_job
+
+_CONTEXT: WorkerContext | None = None  # one per Ray worker process, reused across tasks
+
+
+def _ray_job(job: EpisodeJob, events: Any) -> JobResult:
+    global _CONTEXT
+    if _CONTEXT is None:
+        _CONTEXT = WorkerContext()
+
+    def emit(kind: str, job_id: str, data: dict) -> None:
+        if events is not None:
+            events.put_nowait((kind, job_id, data))
+
+    # Ray does not tell a task which try it is; the parent counts "started" events instead.
+    return run_job(job, _CONTEXT, emit, attempt=1)
+
+
+class RayExecutor(Executor):
+    def __init__(
+        self,
+        num_workers: int = 2,
+        *,
+        address: str | None = None,
+        max_retries: int = 1,
+        cpus_per_job: float = 1.0,
+        init_kwargs: dict | None = None,
+    ) -> None:
+        super().__init__()
+        try:
+            import ray
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise RuntimeError(
+                "executor: 'ray' needs `pip install ray` (tested with 2.61)"
+            ) from exc
+        self._ray = ray
+        self._owns_ray = False
+        if not ray.is_initialized():
+            kwargs = {"include_dashboard": False, "log_to_driver": False, **(init_kwargs or {})}
+            if address is None:
+                kwargs.setdefault("num_cpus", num_workers)
+            ray.init(address=address, **kwargs)
+            self._owns_ray = True
+        from ray.util.queue import Queue
+
+        self._events = Queue()
+        self._remote = ray.remote(num_cpus=cpus_per_job, max_retries=max_retries)(_ray_job)
+        self._refs: dict[Any, str] = {}
+        self._results: dict[str, JobResult] = {}
+        self._starts: dict[str, list[dict]] = {}
+
+    def _enqueue(self, job: EpisodeJob) -> None:
+        ref = self._remote.remote(job, self._events)
+        self._refs[ref] = job.job_id
+
+    def gather(self, on_event: EventCallback | None = None) -> dict[str, JobResult]:
+        ray = self._ray
+        emit = on_event or (lambda kind, job_id, data: None)
+        pending = [r for r, job_id in self._refs.items() if job_id not in self._results]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1, timeout=0.2)
+            self._drain_events(emit)
+            for ref in done:
+                job_id = self._refs[ref]
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - the worker died on every try
+                    starts = self._starts.get(job_id, [])
+                    deaths = [f"{s.get('worker')} died: {type(exc).__name__}" for s in starts]
+                    result = dead_worker_result(self._submitted[job_id], deaths or [str(exc)])
+                result.attempts = max(result.attempts, len(self._starts.get(job_id, [])))
+                self._results.setdefault(job_id, result)
+                if not result.ok:
+                    emit("failed", job_id, {"error": result.error or {}})
+        time.sleep(0.05)
+        self._drain_events(emit)
+        return {job_id: self._results[job_id] for job_id in self._submitted}
+
+    def _drain_events(self, emit: EventCallback) -> None:
+        while not self._events.empty():
+            try:
+                kind, job_id, data = self._events.get_nowait()
+            except Exception:  # noqa: BLE001 - queue raced empty
+                break
+            if kind == "started":
+                starts = self._starts.setdefault(job_id, [])
+                starts.append(data)
+                if len(starts) > 1:
+                    emit("retry", job_id, {"reason": "worker died", "attempt": len(starts)})
+                data = {**data, "attempt": len(starts)}
+            emit(kind, job_id, data)
+
+    def close(self) -> None:
+        if self._owns_ray and self._ray.is_initialized():
+            self._ray.shutdown()

@@ -1,0 +1,217 @@
+"""Jobs: one episode each, described by a picklable spec, run by any executor's worker.
+
+A worker keeps a :class:`WorkerContext` between jobs so environments (slow to build: robosuite
+compiles the MuJoCo model) and service connections are reused. ``run_job`` never raises: every
+outcome, failures included, comes back as a :class:`JobResult` keyed by the job id.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+import traceback
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from uqvla_sim.runner import (
+    MODES,
+    EpisodeRecord,
+    RunnerConfig,
+    ServiceUnavailable,
+    call_service,
+    collect_demonstration,
+    run_policy_episode,
+    safe_id,
+)
+
+EventSink = Callable[[str, str, dict], None]  # (kind, job_id, data)
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    job_id: str
+    mode: str  # "evaluate" | "calibrate" | "collect"
+    task_id: str
+    init_state_id: int
+    service: str = ""  # "grpc://host:port" (default transport) or "http://host:port"
+    token: str | None = None
+    runner: RunnerConfig = field(default_factory=RunnerConfig)
+    camera_size: int = 128
+    env_kwargs: tuple[tuple[str, Any], ...] = ()
+    # collect mode
+    expert_seed: int = 0
+    expert_attempts: int = 3  # an expert failure is retried with a fresh seed, then reported
+    dataset_root: str = ""
+    query_id: str = ""
+    query_index: int = -1
+
+    def __post_init__(self) -> None:
+        if not self.job_id:
+            raise ValueError("job_id: must be non-empty")
+        if self.mode not in MODES:
+            raise ValueError(f"mode: {self.mode!r} not one of {MODES}")
+        if self.mode != "collect" and not self.service:
+            raise ValueError(f"service: required for mode {self.mode!r} (e.g. grpc://host:port)")
+        if self.mode == "collect" and not self.dataset_root:
+            raise ValueError("dataset_root: required for mode 'collect'")
+        if self.expert_attempts < 1:
+            raise ValueError("expert_attempts: must be >= 1")
+
+
+@dataclass
+class JobResult:
+    job_id: str
+    status: str  # "ok" | "failed"
+    task_id: str = ""
+    attempts: int = 1  # worker attempts, a retry after a dead worker included
+    worker: str = ""  # "host:pid" of the worker that produced this result
+    record: EpisodeRecord | None = None
+    episode_index: int | None = None  # collect: index of the published demonstration
+    error: dict[str, str] | None = None  # {"type", "code", "message"}
+    wall_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+class WorkerContext:
+    """Per-worker caches: environments by task and camera size, clients by address."""
+
+    def __init__(self) -> None:
+        self._envs: dict[tuple, Any] = {}
+        self._clients: dict[tuple, Any] = {}
+
+    def env(self, job: EpisodeJob):
+        key = (job.task_id, job.camera_size, job.env_kwargs)
+        if key not in self._envs:
+            from uqvla_sim.envs import make_env  # robosuite is imported only in workers
+
+            self._envs[key] = make_env(
+                job.task_id, camera_size=job.camera_size, render=True, **dict(job.env_kwargs)
+            )
+        return self._envs[key]
+
+    def client(self, job: EpisodeJob):
+        """A connection to the job's service, probed once (with backoff) when first opened.
+
+        The probe makes an unreachable service fail the job before the (slow) env is built.
+        """
+        key = (job.service, job.token)
+        if key not in self._clients:
+            from uqvla_client import connect
+
+            client = connect(job.service, token=job.token)
+            try:
+                call_service(client.model_info, "model_info", job.runner.retry, where=job.service)
+            except BaseException:
+                client.close()
+                raise
+            self._clients[key] = client
+        return self._clients[key]
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        for client in self._clients.values():
+            client.close()
+        self._envs.clear()
+        self._clients.clear()
+
+
+def run_job(
+    job: EpisodeJob, ctx: WorkerContext, emit: EventSink | None = None, attempt: int = 1
+) -> JobResult:
+    """Run one job to a JobResult (never raises for a job-level failure)."""
+    emit = emit or (lambda kind, job_id, data: None)
+    start = time.perf_counter()
+    emit("started", job.job_id, {"worker": worker_name(), "pid": os.getpid(), "attempt": attempt})
+    try:
+        if job.mode == "collect":
+            result = _run_collect(job, ctx, emit)
+        else:
+            client = ctx.client(job)
+            record = run_policy_episode(
+                ctx.env(job),
+                client,
+                init_state_id=job.init_state_id,
+                config=job.runner,
+                mode=job.mode,
+                episode_id=safe_id(f"{job.job_id}-a{attempt}-{uuid.uuid4().hex[:8]}"),
+                service_address=job.service,
+                on_decision=lambda d: emit("decision", job.job_id, {"step": d.step, "vfd": d.vfd}),
+            )
+            result = JobResult(job.job_id, "ok", record=record)
+    except ServiceUnavailable as exc:
+        result = _failed(job, "UNAVAILABLE", exc)
+    except Exception as exc:  # noqa: BLE001 - a job failure is data, not a crash
+        result = _failed(job, getattr(exc, "code", "") or "INTERNAL", exc)
+    result.task_id = job.task_id
+    result.attempts = attempt
+    result.worker = worker_name()
+    result.wall_s = time.perf_counter() - start
+    emit("finished", job.job_id, {"status": result.status})
+    return result
+
+
+def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobResult:
+    from uqvla_sim.dataset import DemonstrationWriter
+
+    env = ctx.env(job)
+    demo = record = None
+    for k in range(job.expert_attempts):
+        demo, record = collect_demonstration(
+            env,
+            init_state_id=job.init_state_id,
+            expert_seed=job.expert_seed + 1_000_003 * k,
+            max_steps=job.runner.max_steps,
+            instruction=job.runner.instruction,
+            query_id=job.query_id,
+            query_index=job.query_index,
+            demo_id=job.job_id,  # idempotency key: a retried job never adds a second episode
+            on_step=lambda s: emit("step", job.job_id, {"step": s}) if s % 20 == 0 else None,
+        )
+        if demo.success:
+            break
+    if not demo.success:
+        return JobResult(
+            job.job_id,
+            "failed",
+            record=record,
+            error={
+                "type": "ExpertFailed",
+                "code": "EXPERT_FAILED",
+                "message": f"the scripted expert did not succeed on {job.task_id} "
+                f"init state {job.init_state_id} in {job.expert_attempts} attempts",
+            },
+        )
+    index = DemonstrationWriter(job.dataset_root).append(demo)
+    if job.query_id and job.service:
+        client = ctx.client(job)
+        call_service(
+            lambda: client.mark_recorded(job.query_id, episode_ref=f"{job.dataset_root}#{index}"),
+            f"mark_recorded {job.query_id}",
+            job.runner.retry,
+            where=job.service,
+        )
+    return JobResult(job.job_id, "ok", record=record, episode_index=index)
+
+
+def _failed(job: EpisodeJob, code: str, exc: BaseException) -> JobResult:
+    return JobResult(
+        job.job_id,
+        "failed",
+        error={
+            "type": type(exc).__name__,
+            "code": str(code),
+            "message": str(exc),
+            "traceback": "".join(traceback.format_exception(exc))[-4000:],
+        },
+    )

@@ -1,0 +1,365 @@
+"""Episode runner: one SimEnv episode against the inference service, exactly as a robot would.
+
+Policy rollouts (modes "evaluate" and "calibrate"): at each *decision* the cameras are rendered
+and the observation (with task_id / episode_id / step) is sent to ``act``; the first
+``execute_steps`` actions of the returned chunk are executed without rendering (rendering is
+the dominant cost, physics is ~6 ms/step), then the runner re-plans. The episode stops on
+success or at the maximum length and is closed on the service with its outcome, so the
+service's episode store has the per-decision scores for failure-detection thresholds
+("calibrate" rollouts are evaluate rollouts whose successes feed ``calibrate``).
+
+Demonstrations (mode "collect"): the scripted expert acts from privileged state; every control
+step is rendered and recorded into a :class:`~uqvla_sim.dataset.Demonstration`.
+"""
+
+from __future__ import annotations
+
+import random
+import re
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uqvla_client.types import Observation
+from uqvla_sim.dataset import Demonstration
+from uqvla_sim.env_api import SimEnv
+
+MODES = ("evaluate", "calibrate", "collect")
+
+
+class ServiceUnavailable(RuntimeError):
+    """The service stayed unreachable through every retry."""
+
+
+@dataclass(frozen=True)
+class ServiceRetry:
+    """Backoff for service calls that fail with UNAVAILABLE or a refused connection."""
+
+    attempts: int = 5  # total tries, the first included
+    initial_backoff_s: float = 0.2
+    max_backoff_s: float = 3.0
+    multiplier: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.attempts < 1:
+            raise ValueError("retry.attempts: must be >= 1")
+        if self.initial_backoff_s < 0 or self.max_backoff_s < 0:
+            raise ValueError("retry.initial_backoff_s/max_backoff_s: must be >= 0")
+
+    def wait_s(self, retry_index: int, rng: random.Random) -> float:
+        cap = min(self.max_backoff_s, self.initial_backoff_s * self.multiplier**retry_index)
+        return cap * (0.5 + 0.5 * rng.random())  # jitter so parallel workers spread out
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    execute_steps: int = 10  # n: actions executed from each chunk before re-planning; 0 = all
+    max_steps: int | None = None  # control steps; None = the task's max_steps
+    seed: int = 0  # decision k samples with seed + k (reproducible rollouts)
+    estimators: tuple[str, ...] = ()  # extra estimators besides "vfd"
+    num_samples: int | None = None
+    num_steps: int | None = None
+    instruction: str | None = None  # e.g. a paraphrase; None = the env's instruction
+    render_every_step: bool = False  # only for the benchmark's baseline: render at every step
+    act_timeout_s: float | None = None
+    retry: ServiceRetry = field(default_factory=ServiceRetry)
+
+    def __post_init__(self) -> None:
+        if self.execute_steps < 0:
+            raise ValueError("execute_steps: must be >= 0 (0 executes the whole chunk)")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError("max_steps: must be >= 1")
+
+
+@dataclass
+class DecisionRecord:
+    index: int  # decision number within the episode
+    step: int  # control step at which the observation was taken
+    vfd: float
+    scores: dict[str, float]
+    alarm: dict[str, Any]  # triggered, threshold, windowed_score, calibrated
+    actions: np.ndarray  # float32 (k, D): the actions actually executed from this chunk
+    chunk_len: int
+    timings: dict[str, float]  # service queue/compute/total ms + round_trip/render ms
+
+
+@dataclass
+class EpisodeRecord:
+    episode_id: str
+    task_id: str
+    init_state_id: int
+    mode: str
+    success: bool = False
+    steps: int = 0
+    decisions: list[DecisionRecord] = field(default_factory=list)
+    ensemble_version: str = ""
+    wall_s: float = 0.0
+    render_s: float = 0.0
+    physics_s: float = 0.0
+    service_s: float = 0.0
+    closed_on_service: bool = False
+    expert_seed: int | None = None
+
+    @property
+    def vfd(self) -> np.ndarray:
+        return np.array([d.vfd for d in self.decisions], dtype=np.float64)
+
+    @property
+    def first_alarm_step(self) -> int | None:
+        return next((d.step for d in self.decisions if d.alarm.get("triggered")), None)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-friendly summary (no arrays)."""
+        v = self.vfd
+        return {
+            "episode_id": self.episode_id,
+            "task_id": self.task_id,
+            "init_state_id": self.init_state_id,
+            "mode": self.mode,
+            "success": self.success,
+            "steps": self.steps,
+            "num_decisions": len(self.decisions),
+            "mean_vfd": float(v.mean()) if v.size else None,
+            "max_vfd": float(v.max()) if v.size else None,
+            "first_alarm_step": self.first_alarm_step,
+            "ensemble_version": self.ensemble_version,
+            "wall_s": self.wall_s,
+            "render_s": self.render_s,
+            "physics_s": self.physics_s,
+            "service_s": self.service_s,
+            "expert_seed": self.expert_seed,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        out = self.summary()
+        out["decisions"] = [
+            {**asdict(d), "actions": np.asarray(d.actions).tolist()} for d in self.decisions
+        ]
+        return out
+
+
+def call_service(fn: Callable[[], Any], what: str, retry: ServiceRetry, *, where: str = "") -> Any:
+    """Run one service call, retrying UNAVAILABLE / refused connections with backoff."""
+    rng = random.Random()
+    start = time.monotonic()
+    last: BaseException | None = None
+    for attempt in range(retry.attempts):
+        try:
+            return fn()
+        except Exception as exc:  # noqa: BLE001 - classified just below
+            if not _is_unavailable(exc):
+                raise
+            last = exc
+            if attempt + 1 < retry.attempts:
+                time.sleep(retry.wait_s(attempt, rng))
+    elapsed = time.monotonic() - start
+    raise ServiceUnavailable(
+        f"{what}: service {where or '(unknown address)'} unavailable after {retry.attempts} "
+        f"attempts over {elapsed:.1f} s; last error: {last}"
+    ) from last
+
+
+def _is_unavailable(exc: BaseException) -> bool:
+    code = getattr(exc, "code", None)
+    if isinstance(code, str):  # uqvla_client.ServiceError
+        return code in ("UNAVAILABLE", "DEADLINE_EXCEEDED") or (
+            getattr(exc, "retry_after", None) is not None
+        )
+    return isinstance(exc, ConnectionError | TimeoutError)
+
+
+def safe_id(text: str) -> str:
+    """An id that survives every transport unescaped (URL path segments, gRPC, SQL)."""
+    return re.sub(r"[^A-Za-z0-9._~-]+", "-", text).strip("-") or uuid.uuid4().hex
+
+
+def new_episode_id(task_id: str, init_state_id: int) -> str:
+    return safe_id(f"{task_id}-{init_state_id}-{uuid.uuid4().hex[:12]}")
+
+
+def run_policy_episode(
+    env: SimEnv,
+    client: Any,
+    *,
+    init_state_id: int,
+    config: RunnerConfig = RunnerConfig(),
+    mode: str = "evaluate",
+    episode_id: str | None = None,
+    service_address: str = "",
+    on_decision: Callable[[DecisionRecord], None] | None = None,
+) -> EpisodeRecord:
+    """Roll out the service's policy for one episode; close it on the service with its outcome."""
+    if mode not in ("evaluate", "calibrate"):
+        raise ValueError(f"mode: {mode!r} is not a policy rollout mode (evaluate, calibrate)")
+    task = env.task
+    max_steps = config.max_steps or task.max_steps
+    record = EpisodeRecord(
+        episode_id=safe_id(episode_id)
+        if episode_id
+        else new_episode_id(task.task_id, init_state_id),
+        task_id=task.task_id,
+        init_state_id=int(init_state_id),
+        mode=mode,
+    )
+    t_episode = time.perf_counter()
+    env.reset(init_state_id)
+    step = 0
+    success = False
+    while step < max_steps and not success:
+        t0 = time.perf_counter()
+        obs = _observation(env, record, step, config.instruction)
+        t1 = time.perf_counter()
+        result = call_service(
+            lambda obs=obs, k=len(record.decisions): client.act(
+                obs,
+                seed=config.seed + k,
+                estimators=config.estimators,
+                num_samples=config.num_samples,
+                num_steps=config.num_steps,
+                timeout=config.act_timeout_s,
+            ),
+            f"act (episode {record.episode_id}, step {step})",
+            config.retry,
+            where=service_address,
+        )
+        t2 = time.perf_counter()
+        record.render_s += t1 - t0
+        record.service_s += t2 - t1
+        record.ensemble_version = result.ensemble_version
+        chunk = np.asarray(result.actions, dtype=np.float32)
+        n = config.execute_steps or len(chunk)
+        executed: list[np.ndarray] = []
+        for action in chunk[:n]:
+            if step >= max_steps:
+                break
+            if config.render_every_step and executed:
+                tr = time.perf_counter()
+                env.observe(render=True)  # baseline cost only; the frame is not used
+                record.render_s += time.perf_counter() - tr
+            tp = time.perf_counter()
+            outcome = env.step(action)
+            record.physics_s += time.perf_counter() - tp
+            executed.append(action)
+            step += 1
+            if outcome.success:
+                success = True
+                break
+        decision = DecisionRecord(
+            index=len(record.decisions),
+            step=obs.step,
+            vfd=float(result.vfd),
+            scores=dict(result.scores),
+            alarm=_alarm_dict(result.alarm),
+            actions=np.asarray(executed, dtype=np.float32).reshape(len(executed), -1),
+            chunk_len=len(chunk),
+            timings={
+                **{k: float(v) for k, v in result.timings.items()},
+                "round_trip_ms": (t2 - t1) * 1e3,
+                "render_ms": (t1 - t0) * 1e3,
+            },
+        )
+        record.decisions.append(decision)
+        if on_decision is not None:
+            on_decision(decision)
+        if not executed:  # an empty chunk would loop forever
+            raise RuntimeError(f"actions: the service returned an empty chunk at step {step}")
+    record.success = success
+    record.steps = step
+    call_service(
+        lambda: client.close_episode(record.episode_id, success, task_id=task.task_id),
+        f"close_episode {record.episode_id}",
+        config.retry,
+        where=service_address,
+    )
+    record.closed_on_service = True
+    record.wall_s = time.perf_counter() - t_episode
+    return record
+
+
+def collect_demonstration(
+    env: SimEnv,
+    *,
+    init_state_id: int,
+    expert_seed: int,
+    max_steps: int | None = None,
+    instruction: str | None = None,
+    query_id: str = "",
+    query_index: int = -1,
+    demo_id: str = "",
+    on_step: Callable[[int], None] | None = None,
+) -> tuple[Demonstration, EpisodeRecord]:
+    """Let the scripted expert act for one episode, recording every (observation, action)."""
+    task = env.task
+    max_steps = max_steps or task.max_steps
+    record = EpisodeRecord(
+        episode_id=new_episode_id(task.task_id, init_state_id),
+        task_id=task.task_id,
+        init_state_id=int(init_state_id),
+        mode="collect",
+        expert_seed=int(expert_seed),
+    )
+    t_episode = time.perf_counter()
+    env.reset(init_state_id, expert_seed=expert_seed)
+    first = None
+    demo: Demonstration | None = None
+    success = False
+    step = 0
+    while step < max_steps and not success:
+        t0 = time.perf_counter()
+        obs = env.observe(render=True)
+        t1 = time.perf_counter()
+        action = np.asarray(env.expert_action(), dtype=np.float32)
+        if first is None:
+            first = obs
+            demo = Demonstration(
+                task=instruction or obs.instruction or task.instruction,
+                task_id=task.task_id,
+                init_state_id=int(init_state_id),
+                query_id=query_id,
+                query_index=int(query_index),
+                demo_id=demo_id,
+            )
+        demo.add(obs, action)
+        outcome = env.step(action)
+        t2 = time.perf_counter()
+        record.render_s += t1 - t0
+        record.physics_s += t2 - t1
+        step += 1
+        success = bool(outcome.success)
+        if on_step is not None:
+            on_step(step)
+    assert demo is not None  # max_steps >= 1
+    demo.success = success
+    record.success = success
+    record.steps = step
+    record.wall_s = time.perf_counter() - t_episode
+    return demo, record
+
+
+def _observation(env: SimEnv, record: EpisodeRecord, step: int, instruction: str | None):
+    obs: Observation = env.observe(render=True)
+    obs.task_id = record.task_id
+    obs.episode_id = record.episode_id
+    obs.step = step
+    if instruction is not None:
+        obs.instruction = instruction
+    elif not obs.instruction:
+        obs.instruction = env.task.instruction
+    return obs
+
+
+def _alarm_dict(alarm: Any) -> dict[str, Any]:
+    if alarm is None:
+        return {"triggered": False, "threshold": 0.0, "windowed_score": 0.0, "calibrated": False}
+    if isinstance(alarm, dict):
+        return dict(alarm)
+    return {
+        "triggered": bool(alarm.triggered),
+        "threshold": float(alarm.threshold),
+        "windowed_score": float(alarm.windowed_score),
+        "calibrated": bool(alarm.calibrated),
+    }

@@ -1,0 +1,108 @@
+"""Executors: results keyed by job id, a worker killed mid-job is retried once elsewhere."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+from workers_support import CAMERA_SIZE, closed_port, first_task_id, grpc_url, service
+
+from uqvla_client import connect
+from uqvla_sim.executor import LocalProcessExecutor, make_executor
+from uqvla_sim.jobs import EpisodeJob
+from uqvla_sim.runner import RunnerConfig, ServiceRetry
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+_ = service
+
+
+def _job(job_id: str, service_url: str, init_state: int, max_steps: int = 24) -> EpisodeJob:
+    return EpisodeJob(
+        job_id=job_id,
+        mode="evaluate",
+        task_id=first_task_id(),
+        init_state_id=init_state,
+        service=service_url,
+        camera_size=CAMERA_SIZE,
+        runner=RunnerConfig(execute_steps=2, max_steps=max_steps, seed=init_state),
+    )
+
+
+class Killer:
+    """Event callback that SIGKILLs the worker running ``victim`` at its first decision(s)."""
+
+    def __init__(self, victim: str, times: int = 1) -> None:
+        self.victim, self.times = victim, times
+        self.pids: dict[str, list[int]] = {}
+        self.killed: list[int] = []
+        self.events: list[tuple[str, str]] = []
+
+    def __call__(self, kind: str, job_id: str, data: dict) -> None:
+        self.events.append((kind, job_id))
+        if kind == "started":
+            self.pids.setdefault(job_id, []).append(int(data["pid"]))
+        if kind == "decision" and job_id == self.victim and len(self.killed) < self.times:
+            pid = self.pids[job_id][-1]
+            if pid not in self.killed:
+                self.killed.append(pid)
+                os.kill(pid, signal.SIGKILL)
+
+
+def _check_retried_once(results, killer: Killer, service_handle) -> None:
+    assert set(results) == {"victim", "bystander"}  # one result per job id, no extras
+    victim, bystander = results["victim"], results["bystander"]
+    assert victim.ok and victim.attempts == 2, victim.error
+    assert bystander.ok and bystander.attempts == 1
+    killed_pid = killer.killed[0]
+    assert not victim.worker.endswith(f":{killed_pid}")  # the retry ran in another process
+    assert killer.events.count(("finished", "victim")) == 1  # no duplicate completion
+    assert victim.record.steps == 24 and len(victim.record.decisions) == 12
+    with connect(grpc_url(service_handle)) as client:
+        assert client.get_episode(victim.record.episode_id)["status"] == "closed"
+
+
+def test_local_worker_killed_mid_job_is_retried_once_elsewhere(service) -> None:
+    killer = Killer("victim")
+    url = grpc_url(service)
+    with LocalProcessExecutor(2, max_retries=1) as ex:
+        results = ex.run([_job("victim", url, 0), _job("bystander", url, 1)], on_event=killer)
+    assert len(killer.killed) == 1
+    _check_retried_once(results, killer, service)
+
+
+def test_local_job_fails_with_a_record_when_its_retry_dies_too(service) -> None:
+    killer = Killer("victim", times=2)
+    with LocalProcessExecutor(1, max_retries=1) as ex:
+        results = ex.run([_job("victim", grpc_url(service), 2, max_steps=16)], on_event=killer)
+    result = results["victim"]
+    assert len(killer.killed) == 2, (killer.events, killer.pids, result)
+    assert result.status == "failed" and result.attempts == 2
+    assert result.error["code"] == "WORKER_DIED"
+    assert all(str(pid) in result.error["message"] for pid in killer.killed)
+
+
+def test_local_unavailable_service_fails_the_job_with_a_clear_record() -> None:
+    job = EpisodeJob(
+        job_id="down",
+        mode="evaluate",
+        task_id=first_task_id(),
+        init_state_id=0,
+        service=f"http://127.0.0.1:{closed_port()}",
+        camera_size=CAMERA_SIZE,
+        runner=RunnerConfig(retry=ServiceRetry(attempts=2, initial_backoff_s=0.05)),
+    )
+    with LocalProcessExecutor(1) as ex:
+        results = ex.run([job])
+    assert results["down"].status == "failed" and results["down"].error["code"] == "UNAVAILABLE"
+    assert "unavailable after 2 attempts" in results["down"].error["message"]
+
+
+def test_ray_worker_killed_mid_job_is_retried_once_elsewhere(service) -> None:
+    pytest.importorskip("ray")
+    killer = Killer("victim")
+    url = grpc_url(service)
+    with make_executor("ray", 2, init_kwargs={"num_cpus": 2}) as ex:
+        results = ex.run([_job("victim", url, 0), _job("bystander", url, 1)], on_event=killer)
+    assert len(killer.killed) == 1
+    _check_retried_once(results, killer, service)

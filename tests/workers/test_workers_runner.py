@@ -1,0 +1,126 @@
+"""Episode runner against a real local service and a real robosuite tabletop env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from workers_support import CAMERA_SIZE, CHUNK_LEN, closed_port, first_task_id, grpc_url, service
+
+from uqvla_client import connect
+from uqvla_sim.dataset import DemonstrationWriter, episode_metadata, open_demonstrations
+from uqvla_sim.jobs import EpisodeJob, WorkerContext, run_job
+from uqvla_sim.runner import RunnerConfig, ServiceRetry, collect_demonstration, run_policy_episode
+
+pytestmark = pytest.mark.sim
+_ = service  # the fixture, imported for pytest
+
+
+@pytest.fixture(scope="module")
+def env():
+    from uqvla_sim.envs import make_env
+
+    e = make_env(first_task_id(), camera_size=CAMERA_SIZE)
+    yield e
+    e.close()
+
+
+class RenderCounter:
+    """Counts real renders of the wrapped env (observe(render=True)); delegates everything."""
+
+    def __init__(self, env) -> None:
+        self.env, self.task, self.renders = env, env.task, 0
+
+    def observe(self, render: bool = True):
+        self.renders += int(render)
+        return self.env.observe(render)
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def test_short_episode_over_grpc_records_every_decision(service, env) -> None:
+    counted = RenderCounter(env)
+    config = RunnerConfig(execute_steps=4, max_steps=12, seed=7)
+    with connect(grpc_url(service)) as client:
+        rec = run_policy_episode(counted, client, init_state_id=3, config=config)
+        stored = client.get_episode(rec.episode_id)
+    # A random policy does not solve the task: 12 steps, a decision every 4 steps.
+    assert not rec.success and rec.steps == 12
+    assert [d.step for d in rec.decisions] == [0, 4, 8]
+    assert counted.renders == 3  # cameras rendered only at decisions
+    for d in rec.decisions:
+        assert d.actions.shape == (4, 7) and d.chunk_len == CHUNK_LEN
+        assert np.isfinite(d.vfd) and d.vfd >= 0 and d.scores["vfd"] == pytest.approx(d.vfd)
+        assert set(d.alarm) == {"triggered", "threshold", "windowed_score", "calibrated"}
+        assert d.timings["round_trip_ms"] > 0 and "compute_ms" in d.timings
+    assert rec.ensemble_version == "random-test"
+    # The service saw the episode id / task id / steps and stored the closed outcome.
+    assert stored["status"] == "closed" and stored["success"] is False
+    assert stored["task_id"] == rec.task_id
+    assert [int(d["step"]) for d in stored["decisions"]] == [0, 4, 8]
+    np.testing.assert_allclose([d["vfd"] for d in stored["decisions"]], rec.vfd, rtol=1e-9)
+
+
+def test_episode_over_http_with_extra_estimator_and_every_step_rendering(service, env) -> None:
+    counted = RenderCounter(env)
+    config = RunnerConfig(
+        execute_steps=3, max_steps=5, estimators=("action_l2",), render_every_step=True
+    )
+    with connect(service.http_url) as client:
+        rec = run_policy_episode(counted, client, init_state_id=0, config=config, mode="calibrate")
+    assert [len(d.actions) for d in rec.decisions] == [3, 2]  # the max length cuts the 2nd chunk
+    assert counted.renders == 5  # the benchmark baseline renders at every control step
+    assert all("action_l2" in d.scores for d in rec.decisions)
+    assert rec.mode == "calibrate"
+
+
+def test_same_seed_same_rollout(service, env) -> None:
+    config = RunnerConfig(execute_steps=4, max_steps=8, seed=11)
+    with connect(grpc_url(service)) as client:
+        a = run_policy_episode(env, client, init_state_id=1, config=config)
+        b = run_policy_episode(env, client, init_state_id=1, config=config)
+    np.testing.assert_array_equal(a.decisions[1].actions, b.decisions[1].actions)
+    np.testing.assert_allclose(a.vfd, b.vfd)
+
+
+def test_expert_demonstration_round_trips_through_lerobot(env, tmp_path) -> None:
+    demo, rec = collect_demonstration(
+        env, init_state_id=2, expert_seed=5, max_steps=6, query_id="q-7", query_index=0
+    )
+    assert len(demo) == 6 == rec.steps and demo.task == env.task.instruction
+    root = tmp_path / "demos"
+    assert DemonstrationWriter(root).append(demo) == 0
+    ds = open_demonstrations(root)
+    assert len(ds) == 6
+    last = ds[5]
+    np.testing.assert_array_equal(last["action"].numpy(), demo.actions[5])
+    np.testing.assert_array_equal(last["observation.state"].numpy(), demo.states[5])
+    img = (last["observation.images.wrist"].numpy() * 255).round().astype(np.uint8)
+    np.testing.assert_array_equal(img.transpose(1, 2, 0), demo.images["wrist"][5])
+    assert int(last["init_state_id"]) == 2 and last["task"] == env.task.instruction
+    assert episode_metadata(root)[0]["query_id"] == "q-7"
+    # The expert is reproducible from its seed: same init state + seed -> same actions.
+    again, _ = collect_demonstration(env, init_state_id=2, expert_seed=5, max_steps=6)
+    np.testing.assert_array_equal(np.stack(again.actions), np.stack(demo.actions))
+
+
+def test_unavailable_service_is_retried_then_fails_with_a_clear_record() -> None:
+    job = EpisodeJob(
+        job_id="down-1",
+        mode="evaluate",
+        task_id=first_task_id(),
+        init_state_id=0,
+        service=f"grpc://127.0.0.1:{closed_port()}",
+        camera_size=CAMERA_SIZE,
+        runner=RunnerConfig(
+            max_steps=4, retry=ServiceRetry(attempts=3, initial_backoff_s=0.05, max_backoff_s=0.1)
+        ),
+    )
+    ctx = WorkerContext()
+    try:
+        result = run_job(job, ctx)
+    finally:
+        ctx.close()
+    assert result.status == "failed" and result.error["code"] == "UNAVAILABLE"
+    assert "unavailable after 3 attempts" in result.error["message"]
+    assert job.service.removeprefix("grpc://") in result.error["message"]
