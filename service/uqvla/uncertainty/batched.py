@@ -97,7 +97,7 @@ class _StackedField:
         self.members, self.contexts, self.owners = members, contexts, list(owners)
         self.rows, self.num_steps, self.action_dim, self.cross = rows, num_steps, action_dim, cross
         self.step = 0
-        self.sq_sum: torch.Tensor | None = None  # (N,) float64
+        self.terms: list[tuple[float, torch.Tensor]] = []  # (kappa(s_l), (N, rows) sq. norms)
 
     def _block(self, k: int) -> slice:
         return slice(k * self.rows, (k + 1) * self.rows)
@@ -126,31 +126,36 @@ class _StackedField:
         return torch.cat([v_all[i][:, self._block(k)] for k, i in enumerate(self.owners)], dim=1)
 
     def _accumulate(self, v_all: list[torch.Tensor], weight: float) -> None:
-        """Add kappa * sum_{owner i} sum_{j != i} mean_block ||v_i - v_j||^2 per observation.
+        """Record kappa(s) and the per-row ||v_i - v_j||^2 of this step (summed in ``disagreement``).
 
         ||v_i - v_j||^2 is symmetric, so each unordered pair is differenced once over the rows
-        of every block whose owner is i or j (for two-way M = 2: one difference, all rows).
+        of every block whose owner is i or j (two-way M = 2: one difference over all rows).
+        Only a few tensor ops per step: at batch 1 this overhead is part of act's latency.
         """
         d = self.action_dim
-        n = v_all[0].shape[0]
-        total = torch.zeros(n, dtype=torch.float64, device=v_all[0].device)
+        full = v_all[0].shape[-1] == d
         m = len(v_all)
         for i in range(m):
             for j in range(i + 1, m):
                 blocks = [k for k, o in enumerate(self.owners) if o in (i, j)]
                 if not blocks:
                     continue
-                if len(blocks) == len(self.owners):
-                    diff = v_all[i][..., :d] - v_all[j][..., :d]  # every row counts
-                else:
+                a, b = v_all[i], v_all[j]
+                if len(blocks) != len(self.owners):
                     rows = torch.cat(
                         [torch.arange(k * self.rows, (k + 1) * self.rows) for k in blocks]
-                    )
-                    rows = rows.to(v_all[0].device)
-                    diff = v_all[i][:, rows, :, :d] - v_all[j][:, rows, :, :d]
-                total = total + diff.pow(2).sum(dim=(2, 3)).to(torch.float64).sum(dim=1)
-        # Each block's rows are averaged (mean over its B samples).
-        self.sq_sum = (self.sq_sum if self.sq_sum is not None else 0.0) + weight * total / self.rows
+                    ).to(a.device)
+                    a, b = a[:, rows], b[:, rows]
+                if not full:
+                    a, b = a[..., :d], b[..., :d]
+                self.terms.append((weight, (a - b).square_().sum(dim=(2, 3))))  # (N, rows)
+
+    def disagreement(self, n: int) -> torch.Tensor:
+        """sum over steps and owner blocks of kappa * mean_block sum_j ||v_i - v_j||^2, (N,)."""
+        total = torch.zeros(n, dtype=torch.float64)
+        for weight, sq in self.terms:
+            total += weight * sq.to(torch.float64).sum(dim=1).cpu()
+        return total / self.rows  # each block's rows are averaged over its B samples
 
 
 # --------------------------------------------------------------------------- validation
@@ -260,8 +265,7 @@ def score_batch(
             x0 = draw_noise(seeds, _STREAMS["vfd"], b, h, dm)
         field = _StackedField(members, ctxs, owners, b, num_steps, d, cross=True)
         x1 = euler_integrate(field, x0.to(device), num_steps)
-        sq = field.sq_sum if field.sq_sum is not None else torch.zeros(n, dtype=torch.float64)
-        scores = {"vfd": (sq / (len(owners) * (m - 1) * num_steps)).cpu()}
+        scores = {"vfd": field.disagreement(n) / (len(owners) * (m - 1) * num_steps)}
         actions = members[0].to_env_actions(x1[:, 0])
 
         # --- baselines ---------------------------------------------------------------------
