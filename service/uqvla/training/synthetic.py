@@ -166,3 +166,41 @@ def make_synthetic_dataset(
         ds.save_episode()
     ds.finalize()
     return root
+
+
+def synthetic_table(
+    *,
+    num_episodes: int,
+    episode_len: int,
+    cameras: Sequence[str] = ("agentview", "wrist"),
+    image_size: tuple[int, int] = (32, 32),
+    with_features: bool = True,
+    tasks: Sequence[str] = TASKS,
+    seed: int = 0,
+):
+    """The same episodes as ``make_synthetic_dataset`` (same seed), straight into a FrameTable.
+
+    Skips the PNG round trip through disk; used where only training speed matters
+    (``uqvla.defaults``). Returns ``uqvla.training.dataset.FrameTable``.
+    """
+    from uqvla.training.dataset import FrameTable
+
+    rng = np.random.default_rng(seed)
+    eps = [expert_episode(rng, tasks[e % len(tasks)], episode_len) for e in range(num_episodes)]
+    state = np.concatenate([e.state for e in eps])
+    feats = np.concatenate([e.features for e in eps])
+    images = {
+        cam: np.stack([render(s, f, cam, image_size) for s, f in zip(state, feats, strict=True)])
+        for cam in cameras
+    }
+    task_list = list(dict.fromkeys(tasks))
+    return FrameTable(
+        root="synthetic",
+        state=state,
+        features=feats if with_features else np.zeros((len(state), 0), np.float32),
+        actions=np.concatenate([e.action for e in eps]),
+        episode_end=np.repeat(np.arange(1, num_episodes + 1) * episode_len, episode_len),
+        task_index=np.repeat([task_list.index(e.task) for e in eps], episode_len),
+        tasks=task_list,
+        images=images,
+    )
