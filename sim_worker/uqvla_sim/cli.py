@@ -13,6 +13,7 @@ a progress bar follows the jobs and a summary table (success per task, mean VFD)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import uuid
@@ -60,6 +61,11 @@ def _parser() -> argparse.ArgumentParser:
                 help="collect the service's pending SAVE queries (needs --service)",
             )
             sp.add_argument("--pool-id", default=None, help="with --from-queries: one pool only")
+            sp.add_argument(
+                "--keep-failed",
+                action="store_true",
+                help="also write episodes the expert did not finish (success=False in metadata)",
+            )
         sp.set_defaults(func=cmd_run, mode=name)
     return p
 
@@ -155,33 +161,28 @@ def _jobs(args: argparse.Namespace) -> list[EpisodeJob]:
         "token": args.token,
         "camera_size": args.camera_size,
         "dataset_root": str(Path(args.dataset).absolute()) if args.mode == "collect" else "",
+        "keep_failed": bool(getattr(args, "keep_failed", False)),
     }
     if args.mode == "collect" and args.from_queries:
         return _query_jobs(args, runner, common)
-    from uqvla_sim.envs import list_tasks
+    from uqvla_sim.envs import get_task, list_tasks
 
-    specs = {
-        t.task_id: t for t in list_tasks(args.suite, None if args.split == "all" else args.split)
-    }
-    names = list(specs) if args.tasks == "all" else [t for t in args.tasks.split(",") if t]
+    if args.tasks == "all":
+        specs = list_tasks(args.suite, None if args.split == "all" else args.split)
+    else:
+        specs = [get_task(t) for t in args.tasks.split(",") if t]  # an unknown id fails here
     jobs = []
-    for task_id in names:
-        spec = specs.get(task_id)
-        if spec is None and args.tasks != "all":
-            from uqvla_sim.envs import list_tasks as all_tasks
-
-            spec = {t.task_id: t for t in all_tasks(args.suite, None)}.get(task_id)
+    for spec in specs:
         instruction = None
-        if args.paraphrase is not None and spec is not None:
-            options = spec.instructions
-            instruction = options[args.paraphrase % len(options)]
-        cfg = RunnerConfig(**{**runner.__dict__, "instruction": instruction})
+        if args.paraphrase is not None:
+            instruction = spec.instructions[args.paraphrase % len(spec.instructions)]
+        cfg = dataclasses.replace(runner, instruction=instruction)
         for k in range(args.episodes):
             init_state = args.init_state_offset + k
             jobs.append(
                 EpisodeJob(
-                    job_id=f"{run_id}/{task_id}/{init_state}",
-                    task_id=task_id,
+                    job_id=f"{run_id}-{spec.task_id}-{init_state}",
+                    task_id=spec.task_id,
                     init_state_id=init_state,
                     runner=cfg,
                     expert_seed=getattr(args, "expert_seed", 0) + k,
@@ -202,7 +203,7 @@ def _query_jobs(args, runner: RunnerConfig, common: dict) -> list[EpisodeJob]:
     for index, q in enumerate(queries):
         jobs.append(
             EpisodeJob(
-                job_id=f"query/{q['query_id']}",  # stable: a re-run does not duplicate demos
+                job_id=f"query-{q['query_id']}",  # stable: a re-run does not duplicate demos
                 task_id=q["task_id"],
                 init_state_id=int(q["init_state_id"]),
                 runner=runner,

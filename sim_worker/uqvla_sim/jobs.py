@@ -45,6 +45,7 @@ class EpisodeJob:
     expert_seed: int = 0
     expert_attempts: int = 3  # an expert failure is retried with a fresh seed, then reported
     dataset_root: str = ""
+    keep_failed: bool = False  # write the episode even if the expert did not succeed
     query_id: str = ""
     query_index: int = -1
 
@@ -85,15 +86,17 @@ def worker_name() -> str:
 class WorkerContext:
     """Per-worker caches: environments by task and camera size, clients by address."""
 
-    def __init__(self) -> None:
+    def __init__(self, make_env: Callable[..., Any] | None = None) -> None:
+        self._make_env = make_env  # None: uqvla_sim.envs.make_env (imported lazily)
         self._envs: dict[tuple, Any] = {}
         self._clients: dict[tuple, Any] = {}
 
     def env(self, job: EpisodeJob):
         key = (job.task_id, job.camera_size, job.env_kwargs)
         if key not in self._envs:
-            from uqvla_sim.envs import make_env  # robosuite is imported only in workers
-
+            make_env = self._make_env
+            if make_env is None:
+                from uqvla_sim.envs import make_env  # robosuite is imported only in workers
             self._envs[key] = make_env(
                 job.task_id, camera_size=job.camera_size, render=True, **dict(job.env_kwargs)
             )
@@ -180,7 +183,7 @@ def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobRes
         )
         if demo.success:
             break
-    if not demo.success:
+    if not demo.success and not job.keep_failed:
         return JobResult(
             job.job_id,
             "failed",

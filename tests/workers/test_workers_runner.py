@@ -124,3 +124,30 @@ def test_unavailable_service_is_retried_then_fails_with_a_clear_record() -> None
     assert result.status == "failed" and result.error["code"] == "UNAVAILABLE"
     assert "unavailable after 3 attempts" in result.error["message"]
     assert job.service.removeprefix("grpc://") in result.error["message"]
+
+
+def test_collect_job_publishes_one_episode_per_job_id(env, tmp_path) -> None:
+    """A collect job re-run after its worker died (having published) adds no duplicate."""
+    root = tmp_path / "demos"
+    job = EpisodeJob(
+        job_id="collect-1",
+        mode="collect",
+        task_id=env.task.task_id,
+        init_state_id=4,
+        camera_size=CAMERA_SIZE,
+        dataset_root=str(root),
+        runner=RunnerConfig(max_steps=3),
+        keep_failed=True,  # 3 steps are too few for the expert to finish
+        query_id="q-9",
+        query_index=2,
+    )
+    ctx = WorkerContext(make_env=lambda *a, **kw: env)
+    first = run_job(job, ctx)
+    again = run_job(job, ctx, attempt=2)
+    assert first.ok and again.ok and first.episode_index == again.episode_index == 0
+    assert open_demonstrations(root).num_episodes == 1
+    (row,) = episode_metadata(root)
+    assert (row["demo_id"], row["query_id"], row["success"]) == ("collect-1", "q-9", False)
+    strict = run_job(EpisodeJob(**{**job.__dict__, "job_id": "c2", "keep_failed": False}), ctx)
+    assert strict.status == "failed" and strict.error["code"] == "EXPERT_FAILED"
+    assert open_demonstrations(root).num_episodes == 1
