@@ -3,22 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
 
 def _add_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="run the HTTP + gRPC inference service")
-    p.add_argument("--ensemble", dest="ensemble_dir", help="ensemble directory (ensemble.json)")
     p.add_argument(
-        "--default-ensemble",
-        action="store_true",
-        help="serve the embedded default ensemble (built and cached on first use)",
+        "--ensemble",
+        dest="ensemble_dir",
+        help="ensemble directory (ensemble.json); default: the embedded default ensemble, "
+        "built on first use (about a minute) and cached under ~/.cache/uqvla",
+    )
+    p.add_argument(
+        "--no-ensemble", action="store_true", help="start without a model (load one via reload)"
     )
     p.add_argument("--host")
     p.add_argument("--http-port", type=int)
     p.add_argument("--grpc-port", type=int)
-    p.add_argument("--db", dest="db_path", help="SQLite file (default: in memory)")
+    p.add_argument(
+        "--db", dest="db_path", help="SQLite file (default ~/.cache/uqvla/uqvla.sqlite; ':memory:')"
+    )
     p.add_argument("--token", help="bearer token for mutating calls (or UQVLA_TOKEN)")
     p.add_argument(
         "--allow-insecure-bind",
@@ -36,31 +42,33 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:
 
 
 def settings_from_args(args: argparse.Namespace):
-    """Flags override UQVLA_* environment values; the settings object is built once here."""
+    """Flags override UQVLA_* environment values; the settings object is built once here.
+
+    The bind / token check runs before anything slow: an embedded default ensemble is only
+    built once the rest of the configuration is known to be valid.
+    """
     from uqvla.server.settings import ServerSettings
 
     keys = (
-        "ensemble_dir",
-        "host",
-        "http_port",
-        "grpc_port",
-        "db_path",
-        "token",
-        "allow_insecure_bind",
-        "max_batch",
-        "max_wait_ms",
-        "max_queue",
-        "num_samples",
-        "num_steps",
-    )
+        "ensemble_dir", "host", "http_port", "grpc_port", "db_path", "token", "allow_insecure_bind",
+        "max_batch", "max_wait_ms", "max_queue", "num_samples", "num_steps",
+    )  # fmt: skip
     given = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
     if args.plain_logs:
         given["log_json"] = False
-    if args.default_ensemble and "ensemble_dir" not in given:
+    settings = ServerSettings(**given)
+    updates: dict = {}
+    if settings.db_path is None and "UQVLA_DB_PATH" not in os.environ:
+        from uqvla.defaults import cache_dir
+
+        updates["db_path"] = cache_dir() / "uqvla.sqlite"
+    elif str(settings.db_path) == ":memory:":
+        updates["db_path"] = None
+    if settings.ensemble_dir is None and not args.no_ensemble:
         from uqvla.defaults import ensure_default_ensemble
 
-        given["ensemble_dir"] = ensure_default_ensemble()
-    return ServerSettings(**given)
+        updates["ensemble_dir"] = ensure_default_ensemble()
+    return settings.model_copy(update=updates) if updates else settings
 
 
 def _serve(args: argparse.Namespace) -> int:

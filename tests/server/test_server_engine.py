@@ -204,3 +204,6 @@ def test_cli_flags_and_environment(monkeypatch, tmp_path):
         "from-env",
     )
     assert s.db_path == tmp_path / "d.sqlite" and s.host == "127.0.0.1"
+    args = build_parser().parse_args(["serve", "--no-ensemble", "--db", ":memory:"])
+    s = settings_from_args(args)
+    assert s.ensemble_dir is None and s.db_path is None

@@ -1,6 +1,7 @@
 """Dynamic batching across concurrent requests, shaped like a scheduler step.
 
-    step(): drain the queue (up to ``max_batch`` observations or ``max_wait_ms``)
+    step(): drain the queue (up to ``max_batch`` observations; waiting at most
+            ``max_wait_ms`` for as many as the previous pass ran)
             -> one ``score_batch`` pass in the worker thread (off the event loop)
             -> resolve each request's future with its rows and timings.
 
@@ -100,6 +101,7 @@ class Engine:
         self._wakeup: asyncio.Event | None = None
         self._task: asyncio.Task | None = None
         self._closing = False
+        self._expected = 1  # observations the last pass ran: the fill target of the next one
         # one worker: the ensemble lives on one device and one pass uses all of it
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uqvla-engine")
 
@@ -186,9 +188,13 @@ class Engine:
                 await self._execute(batch)
 
     async def _wait_to_fill(self) -> None:
+        """Wait (at most max_wait_ms after the oldest arrival) until the queue holds as many
+        observations as the previous pass ran: closed-loop clients come back together, and
+        a lone client never waits for company that is not coming."""
         assert self._wakeup is not None
         fill_until = self._pending[0].enqueued + self.max_wait_s
-        while self._queued_obs < self.max_batch and not self._closing:
+        target = min(self.max_batch, self._expected)
+        while self._queued_obs < target and not self._closing:
             remaining = fill_until - time.monotonic()
             if remaining <= 0:
                 return
@@ -248,6 +254,7 @@ class Engine:
                     it.future.set_exception(exc)
             return
         done = time.monotonic()
+        self._expected = len(observations)
         compute_ms = (done - started) * 1000.0
         self._observer.on_batch(len(observations), done - started, self._queued_obs)
         offset = 0

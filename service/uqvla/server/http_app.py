@@ -18,6 +18,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response, Streami
 from uqvla.policies.base import ObservationError
 from uqvla.server import json_checks
 from uqvla.server.auth import check_bearer
+from uqvla.server.dashboard_routes import dashboard_router
 from uqvla.server.errors import (
     InvalidArgument,
     PayloadTooLarge,
@@ -386,5 +387,6 @@ def create_app(services: Services, settings: ServerSettings) -> FastAPI:
             app.openapi_schema = doc
         return app.openapi_schema
 
+    app.include_router(dashboard_router(services))  # operator page + its read-only views
     app.openapi = openapi  # type: ignore[method-assign]
     return app

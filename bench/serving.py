@@ -1,0 +1,223 @@
+"""Serving overhead and batching throughput, side by side, in one run.
+
+1. Latency for one observation with two 128x128 cameras, sequential calls:
+   in-process ``engine.submit`` (called on the server's event loop) vs a gRPC round trip vs
+   an HTTP round trip (targets: gRPC <= 1.3x, HTTP <= 1.6x the in-process time).
+2. Throughput with 8 concurrent closed-loop gRPC clients: batching on (max_batch=16) vs
+   max_batch=1 (target >= 3x).
+
+The ensemble is the default policy architecture (M = 2, H = 50, two 128x128 cameras) with
+random weights: compute cost is the same as a trained one. Clients and servers share this
+process (loopback), which is the conservative setting for the transport overheads.
+
+    .venv/bin/python bench/serving.py [--device cuda] [--reps 30] [--calls 25] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import statistics
+import threading
+import time
+
+import grpc
+import httpx
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from uqvla.ensemble import make_random_ensemble
+from uqvla.policies.default import DefaultPolicyConfig
+from uqvla.server.engine import ScoreOptions
+from uqvla.server.launch import ServerHandle, serve_in_thread
+from uqvla.server.settings import ServerSettings
+from uqvla_client import codec
+from uqvla_client.types import Observation
+from uqvla_client.v1 import uncertainty_pb2 as pb
+from uqvla_client.v1 import uncertainty_pb2_grpc as pb_grpc
+
+
+def _observation(rng: np.random.Generator) -> Observation:
+    return Observation(
+        state=rng.normal(size=8).astype(np.float32),
+        instruction="put both the alphabet soup and the tomato sauce in the basket",
+        images={
+            c: rng.integers(0, 256, (128, 128, 3), dtype=np.uint8) for c in ("agentview", "wrist")
+        },
+    )
+
+
+def _request(obs: Observation, seed: int) -> pb.ActRequest:
+    return pb.ActRequest(
+        observation=codec.observation_to_pb(obs),
+        options=pb.SamplingOptions(seed=seed, has_seed=True),
+    )
+
+
+def latency(handle: ServerHandle, settings: ServerSettings, reps: int) -> dict[str, float]:
+    obs = _observation(np.random.default_rng(0))
+    req = _request(obs, 1)
+    engine = handle.services.engine
+    opts = ScoreOptions(num_samples=settings.num_samples, num_steps=settings.num_steps)
+
+    def in_process(i: int) -> None:
+        fut = asyncio.run_coroutine_threadsafe(engine.submit([obs], [i], opts, 60), handle._loop)
+        fut.result()
+
+    channel = grpc.insecure_channel(handle.grpc_address)
+    stub = pb_grpc.UncertaintyServiceStub(channel)
+    client = httpx.Client(base_url=handle.http_url, timeout=60)
+
+    def over_grpc(i: int) -> None:
+        req.options.seed = i
+        codec.tensor_from_pb(stub.Act(req, timeout=60).actions)
+
+    def over_http(i: int) -> None:
+        req.options.seed = i  # client-side JSON encoding and decoding are part of the trip
+        body = json.dumps(codec.to_json_dict(req))
+        r = client.post("/v1/act", content=body, headers={"content-type": "application/json"})
+        r.raise_for_status()
+        codec.tensor_from_pb(codec.from_json_dict(r.json(), pb.ActResponse).actions)
+
+    # interleave call by call, rotating the order, so drift in machine load hits all alike
+    fns = {"in_process_ms": in_process, "grpc_ms": over_grpc, "http_ms": over_http}
+    out: dict[str, list[float]] = {k: [] for k in fns}
+    names = list(fns)
+    for i in tqdm(range(reps + 2), desc="latency"):
+        for name in names[i % 3 :] + names[: i % 3]:
+            t0 = time.perf_counter()
+            fns[name](i)
+            if i >= 2:  # the first two rounds warm up connections and allocators
+                out[name].append((time.perf_counter() - t0) * 1000)
+    channel.close()
+    client.close()
+    # medians, and minima (least disturbed by other processes on a shared machine)
+    res = {k: statistics.median(v) for k, v in out.items()}
+    res.update({k.replace("_ms", "_min_ms"): min(v) for k, v in out.items()})
+    for t in ("grpc", "http"):
+        res[f"{t}_ratio"] = res[f"{t}_ms"] / res["in_process_ms"]
+        res[f"{t}_ratio_min"] = res[f"{t}_min_ms"] / res["in_process_min_ms"]
+    return res
+
+
+def throughput(handle: ServerHandle, clients: int, calls: int) -> dict[str, float]:
+    rng = np.random.default_rng(1)
+    reqs = [
+        [_request(_observation(rng), k * calls + i) for i in range(calls)] for k in range(clients)
+    ]
+    barrier = threading.Barrier(clients + 1)
+    sizes: list[int] = []
+    errors: list[BaseException] = []
+
+    def client(k: int) -> None:
+        with grpc.insecure_channel(handle.grpc_address) as ch:
+            stub = pb_grpc.UncertaintyServiceStub(ch)
+            stub.Act(reqs[k][0], timeout=600)  # warm-up (connection + first pass)
+            barrier.wait()
+            try:
+                for req in reqs[k]:
+                    sizes.append(stub.Act(req, timeout=600).timings.batch_size)
+            except BaseException as exc:  # noqa: BLE001
+                errors.append(exc)
+
+    threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
+    for t in threads:
+        t.start()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    elapsed = time.perf_counter() - t0
+    if errors:
+        raise errors[0]
+    return {
+        "requests_per_s": clients * calls / elapsed,
+        "mean_batch": float(np.mean(sizes)),
+        "seconds": elapsed,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument(
+        "--model",
+        choices=("default", "small"),
+        default="default",
+        help="default: the default policy (H=50, 128x128 CNN); small: narrow nets, same I/O",
+    )
+    ap.add_argument("--reps", type=int, default=30, help="sequential calls per transport")
+    ap.add_argument("--clients", type=int, default=8)
+    ap.add_argument("--calls", type=int, default=25, help="calls per client in the throughput run")
+    ap.add_argument("--num-samples", type=int, default=5)
+    ap.add_argument("--num-steps", type=int, default=10)
+    ap.add_argument("--max-wait-ms", type=float, default=5.0)
+    ap.add_argument("--json", help="also write the numbers here")
+    args = ap.parse_args()
+
+    config = None
+    if args.model == "small":  # same wire payload, a fraction of the compute
+        config = DefaultPolicyConfig(
+            cnn_channels=(8, 16), context_dim=32, hidden_dim=64, num_blocks=1
+        )
+    ensemble = make_random_ensemble(2, config, seed=0)
+    ensemble.members = [m.to(args.device) for m in ensemble.members]
+    common = dict(
+        http_port=0,
+        grpc_port=0,
+        num_samples=args.num_samples,
+        num_steps=args.num_steps,
+        max_wait_ms=args.max_wait_ms,
+        max_queue=1024,
+        log_json=False,
+    )
+    results: dict[str, object] = {
+        "device": torch.cuda.get_device_name()
+        if args.device.startswith("cuda")
+        else f"cpu ({torch.get_num_threads()} threads)",
+        "config": {
+            "model": args.model,
+            "members": 2,
+            "chunk": [ensemble.spec.chunk_len, ensemble.spec.action_dim],
+            "cameras": "2 x 128x128",
+            "B": args.num_samples,
+            "N_s": args.num_steps,
+        },
+    }
+    settings = ServerSettings(max_batch=16, **common)
+    with serve_in_thread(settings, ensemble=ensemble) as h:
+        results["latency"] = latency(h, settings, args.reps)
+        results["batched"] = throughput(h, args.clients, args.calls)
+    with serve_in_thread(ServerSettings(max_batch=1, **common), ensemble=ensemble) as h:
+        results["unbatched"] = throughput(h, args.clients, args.calls)
+    results["batching_speedup"] = (
+        results["batched"]["requests_per_s"] / results["unbatched"]["requests_per_s"]
+    )
+
+    lat = results["latency"]
+    print(f"device: {results['device']}   config: {results['config']}")
+    print("latency, one observation          median ms  ratio     min ms  ratio")
+    for name, key, target in (("in-process engine.submit", "in_process", ""),
+                              ("gRPC round trip", "grpc", "(target <= 1.3)"),
+                              ("HTTP round trip", "http", "(target <= 1.6)")):  # fmt: skip
+        med, low = lat[f"{key}_ms"], lat[f"{key}_min_ms"]
+        rm, rl = lat.get(f"{key}_ratio", 1.0), lat.get(f"{key}_ratio_min", 1.0)
+        print(f"  {name:26s} {med:9.2f}  x{rm:.3f}  {low:9.2f}  x{rl:.3f}  {target}")
+    b, u = results["batched"], results["unbatched"]
+    print(f"throughput, {args.clients} concurrent gRPC clients x {args.calls} calls")
+    print(
+        f"  batching on (max_batch=16) {b['requests_per_s']:8.2f} req/s  mean batch {b['mean_batch']:.1f}"
+    )
+    print(f"  max_batch=1                {u['requests_per_s']:8.2f} req/s")
+    print(f"  speedup                    x{results['batching_speedup']:.2f}  (target >= 3)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

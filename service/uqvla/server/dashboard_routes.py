@@ -1,0 +1,346 @@
+"""Operator dashboard: the static page plus the few read-only GETs it needs.
+
+The page (``/dashboard``, assets under ``/dashboard/static/``) is plain HTML/JS/CSS shipped in
+the package — no build step, nothing fetched from outside the machine. Everything else it
+shows comes from the ordinary ``/v1`` routes; the routes here only add views the service did
+not have yet:
+
+- ``GET /v1/dashboard/pools/{pool_id}/scores``: cached candidate scores of a pool under the
+  *current* ensemble version and the per-task SAVE summary (mean score ``U_k``, weight ``w_k``,
+  METHOD.md §4). It never triggers model work: a pool counts as scored once ``select`` ran.
+- ``GET /v1/dashboard/pools/{pool_id}/candidates/{candidate_id}/image.png`` and
+  ``GET /v1/dashboard/queries/{query_id}/image.png``: a candidate's camera image as PNG.
+- ``GET /v1/dashboard/rounds``: the acquisition controller's round manifests, read from
+  ``<runs_dir>/round_XXX/manifest.json`` (format in ``MANIFEST_FORMAT`` below).
+
+``runs_dir`` comes from ``DashboardSettings`` (env ``UQVLA_DASHBOARD_RUNS_DIR``), parsed once
+when the app is built.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import re
+import struct
+import threading
+import zlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from uqvla.server.errors import InvalidArgument, NotFound
+from uqvla.server.services import NOISE_MODES, Services
+from uqvla_client.codec import tensor_from_pb
+from uqvla_client.v1 import uncertainty_pb2 as pb
+
+STATIC_DIR = Path(__file__).parent / "dashboard"
+STATIC_FILES = {"app.js": "text/javascript", "style.css": "text/css"}
+MANIFEST_FORMAT = "uqvla.round_manifest/1"
+ROUND_DIR = re.compile(r"^round_(\d+)$")
+THUMB_MAX_SIDE = 256  # larger camera images are strided down before caching
+POOL_CACHE_SIZE = 2  # pools whose candidate metadata + thumbnails are held in memory
+NO_STORE = {"Cache-Control": "no-store"}
+
+
+class DashboardSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="UQVLA_DASHBOARD_", frozen=True, extra="forbid")
+
+    runs_dir: Path | None = Field(
+        None, description="controller runs folder holding round_XXX/manifest.json"
+    )
+    camera: str = Field("agentview", description="camera shown for candidates and queries")
+
+
+# ---- PNG (a tiny encoder so the service needs no imaging library) -----------------------
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """uint8 (H, W, 3) or (H, W) -> PNG bytes (8-bit RGB / grey, no filtering)."""
+    arr = np.ascontiguousarray(image)
+    if arr.dtype != np.uint8:
+        raise InvalidArgument(f"image dtype must be uint8, got {arr.dtype}", field="image")
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim == 2:
+        color_type = 0
+    elif arr.ndim == 3 and arr.shape[2] == 3:
+        color_type = 2
+    else:
+        raise InvalidArgument(f"image must be HxW or HxWx3, got {arr.shape}", field="image")
+    h, w = arr.shape[:2]
+    rows = arr.reshape(h, -1)
+    raw = np.concatenate([np.zeros((h, 1), np.uint8), rows], axis=1).tobytes()  # filter 0
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, color_type, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
+    )
+
+
+def _thumbnail(image: np.ndarray) -> np.ndarray:
+    stride = max(1, math.ceil(max(image.shape[:2]) / THUMB_MAX_SIDE))
+    return np.ascontiguousarray(image[::stride, ::stride])
+
+
+# ---- round manifests --------------------------------------------------------------------
+
+
+def _fraction(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+        raise ValueError(f"{field} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _finite(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{field} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _task_map(data: dict, key: str, check) -> dict[str, float]:
+    raw = data.get(key, {})
+    if not isinstance(raw, dict):
+        raise ValueError(f"{key} must be an object task_id -> number")
+    return {str(t): check(v, f"{key}.{t}") for t, v in raw.items()}
+
+
+def parse_manifest(data: Any, dir_round: int) -> dict[str, Any]:
+    """Validate one manifest (see ``MANIFEST_FORMAT``); ValueError names the bad field."""
+    if not isinstance(data, dict):
+        raise ValueError("manifest must be a JSON object")
+    fmt = data.get("format", MANIFEST_FORMAT)
+    if fmt != MANIFEST_FORMAT:
+        raise ValueError(f"format must be {MANIFEST_FORMAT!r}, got {fmt!r}")
+    rnd = data.get("round", dir_round)
+    if isinstance(rnd, bool) or not isinstance(rnd, int) or rnd != dir_round:
+        raise ValueError(f"round must be {dir_round} (the folder's number), got {rnd!r}")
+    success = _task_map(data, "per_task_success", _fraction)
+    uncertainty = _task_map(data, "per_task_uncertainty", _finite)
+    if "macro_success" in data and data["macro_success"] is not None:
+        macro = _fraction(data["macro_success"], "macro_success")
+    else:  # macro success: the unweighted mean over tasks
+        macro = float(np.mean(list(success.values()))) if success else None
+    out = {
+        "round": rnd,
+        "ensemble_version": str(data.get("ensemble_version", "")),
+        "created_at": str(data.get("created_at", "")),
+        "num_demos": data.get("num_demos"),
+        "strategy": str(data.get("strategy", "")),
+        "estimator": str(data.get("estimator", "")),
+        "tau": data.get("tau"),
+        "per_task_success": success,
+        "macro_success": macro,
+        "per_task_uncertainty": uncertainty,
+    }
+    if out["num_demos"] is not None:
+        out["num_demos"] = int(_finite(out["num_demos"], "num_demos"))
+    if out["tau"] is not None:
+        out["tau"] = _finite(out["tau"], "tau")
+    return out
+
+
+def read_rounds(runs_dir: Path | None) -> dict[str, Any]:
+    """All ``round_XXX/manifest.json`` under runs_dir, by round; bad ones listed in errors."""
+    if runs_dir is None:
+        return {"runs_dir": None, "rounds": [], "errors": []}
+    rounds, errors = [], []
+    if runs_dir.is_dir():
+        found = sorted(
+            (int(m.group(1)), p)
+            for p in runs_dir.iterdir()
+            if p.is_dir() and (m := ROUND_DIR.match(p.name))
+        )
+        for number, folder in found:
+            path = folder / "manifest.json"
+            if not path.is_file():
+                continue  # a round still in progress writes its manifest last
+            try:
+                rounds.append(parse_manifest(json.loads(path.read_text("utf-8")), number))
+            except (OSError, ValueError) as exc:  # JSONDecodeError is a ValueError
+                errors.append({"path": str(path), "message": str(exc)})
+    else:
+        errors.append({"path": str(runs_dir), "message": "runs folder does not exist"})
+    return {"runs_dir": str(runs_dir), "rounds": rounds, "errors": errors}
+
+
+# ---- pool candidates (metadata + thumbnails, cached per pool registration) --------------
+
+
+@dataclass(frozen=True)
+class PoolView:
+    created_at: str
+    task_instructions: dict[str, str]
+    candidates: list[dict[str, str]]  # candidate_id, task_id, init_state_id (pool order)
+    thumbnails: dict[str, np.ndarray]  # candidate_id -> camera image (strided)
+
+
+class PoolCache:
+    """Decoding a pool reads every observation blob, so do it once per registration."""
+
+    def __init__(self, services: Services, camera: str) -> None:
+        self._s = services
+        self._camera = camera
+        self._views: OrderedDict[tuple[str, str], PoolView] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, pool_id: str) -> PoolView:
+        row = self._s.store.get_pool(pool_id)
+        if row is None:
+            raise NotFound(f"no pool {pool_id!r}", field="pool_id")
+        key = (pool_id, row.created_at)  # re-registering a pool changes created_at
+        with self._lock:
+            if key in self._views:
+                self._views.move_to_end(key)
+                return self._views[key]
+        candidates, thumbnails = [], {}
+        for c in self._s.store.candidates(pool_id):
+            candidates.append(
+                {
+                    "candidate_id": c.candidate_id,
+                    "task_id": c.task_id,
+                    "init_state_id": c.init_state_id,
+                }
+            )
+            images = pb.Observation.FromString(c.observation).images
+            name = self._camera if self._camera in images else next(iter(sorted(images)), None)
+            if name is not None:
+                thumbnails[c.candidate_id] = _thumbnail(tensor_from_pb(images[name]))
+        view = PoolView(row.created_at, dict(row.task_instructions), candidates, thumbnails)
+        with self._lock:
+            self._views[key] = view
+            while len(self._views) > POOL_CACHE_SIZE:
+                self._views.popitem(last=False)
+        return view
+
+
+# ---- pool score summary ------------------------------------------------------------------
+
+
+def options_key(services: Services, num_samples: int, num_steps: int, noise_mode: str, seed: int):
+    """The score-cache key ``Services._pool_scores`` files a pool's scores under."""
+    s = services.settings
+    if noise_mode and noise_mode not in NOISE_MODES:
+        raise InvalidArgument(f"must be one of {NOISE_MODES}", field="noise_mode")
+    if num_samples < 0 or num_steps < 0 or seed < 0:
+        raise InvalidArgument("num_samples, num_steps and seed must be >= 0", field="options")
+    return (
+        f"B{num_samples or s.num_samples}-N{num_steps or s.num_steps}-"
+        f"{noise_mode or s.noise_mode}-seed{seed}"
+    )
+
+
+def pool_summary(
+    services: Services, view: PoolView, pool_id: str, estimator: str, tau: float, key: str
+) -> dict[str, Any]:
+    from uqvla.acquisition import shift_scores_for_gu, task_weights  # contract 7
+
+    version = services.models.require().version
+    scores = services.store.cached_scores(pool_id, version, key, estimator)
+    tasks: dict[str, list[float]] = {}
+    counts: dict[str, int] = {}
+    for c in view.candidates:
+        counts[c["task_id"]] = counts.get(c["task_id"], 0) + 1
+        tasks.setdefault(c["task_id"], [])
+        if c["candidate_id"] in scores:
+            tasks[c["task_id"]].append(scores[c["candidate_id"]])
+    means = {t: float(np.mean(v)) if v else None for t, v in tasks.items()}
+    weights: dict[str, float | None] = dict.fromkeys(tasks)
+    if tasks and all(len(tasks[t]) == counts[t] for t in tasks):  # U_k = mean_l u_kl (eq. 11)
+        u = np.array([means[t] for t in tasks], dtype=np.float64)
+        if estimator == "gu":
+            u = shift_scores_for_gu(u)
+        weights = dict(zip(tasks, (float(w) for w in task_weights(u, tau)), strict=True))
+    return {
+        "pool_id": pool_id,
+        "ensemble_version": version,
+        "estimator": estimator,
+        "tau": tau,
+        "options_key": key,
+        "num_candidates": len(view.candidates),
+        "num_scored": sum(1 for c in view.candidates if c["candidate_id"] in scores),
+        "tasks": [
+            {
+                "task_id": t,
+                "instruction": view.task_instructions.get(t, ""),
+                "num_candidates": counts[t],
+                "num_scored": len(tasks[t]),
+                "mean_score": means[t],
+                "weight": weights[t],
+            }
+            for t in tasks
+        ],
+        "candidates": [{**c, "score": scores.get(c["candidate_id"])} for c in view.candidates],
+    }
+
+
+# ---- router ------------------------------------------------------------------------------
+
+
+def dashboard_router(services: Services, settings: DashboardSettings | None = None) -> APIRouter:
+    cfg = settings if settings is not None else DashboardSettings()
+    cache = PoolCache(services, cfg.camera)
+    router = APIRouter()
+
+    @router.get("/dashboard", response_class=HTMLResponse, summary="Operator dashboard")
+    async def page() -> Response:
+        return FileResponse(STATIC_DIR / "index.html", media_type="text/html", headers=NO_STORE)
+
+    @router.get("/dashboard/static/{name}", summary="Dashboard assets")
+    async def static(name: str) -> Response:
+        if name not in STATIC_FILES:  # a fixed list: no path ever reaches the filesystem
+            raise NotFound(f"no dashboard asset {name!r}", field="name")
+        return FileResponse(STATIC_DIR / name, media_type=STATIC_FILES[name], headers=NO_STORE)
+
+    @router.get("/v1/dashboard/pools/{pool_id}/scores", summary="Cached pool scores + SAVE summary")
+    async def pool_scores(
+        pool_id: str,
+        estimator: str = "vfd",
+        tau: float = 1.0,
+        seed: int = 0,
+        num_samples: int = 0,
+        num_steps: int = 0,
+        noise_mode: str = "",
+    ) -> JSONResponse:
+        if not math.isfinite(tau) or tau < 0:
+            raise InvalidArgument(f"must be a finite number >= 0, got {tau}", field="tau")
+        key = options_key(services, num_samples, num_steps, noise_mode, seed)
+        view = await asyncio.to_thread(cache.get, pool_id)
+        return JSONResponse(pool_summary(services, view, pool_id, estimator, tau, key))
+
+    def _png(view: PoolView, candidate_id: str) -> Response:
+        if candidate_id not in view.thumbnails:
+            raise NotFound(f"candidate {candidate_id!r} has no camera image", field="candidate_id")
+        png = encode_png(view.thumbnails[candidate_id])
+        return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=300"})
+
+    @router.get("/v1/dashboard/pools/{pool_id}/candidates/{candidate_id}/image.png")
+    async def candidate_image(pool_id: str, candidate_id: str) -> Response:
+        return _png(await asyncio.to_thread(cache.get, pool_id), candidate_id)
+
+    @router.get("/v1/dashboard/queries/{query_id}/image.png", summary="A query's camera image")
+    async def query_image(query_id: str) -> Response:
+        q = services.store.get_query(query_id)
+        if q is None:
+            raise NotFound(f"no query {query_id!r}", field="query_id")
+        return _png(await asyncio.to_thread(cache.get, q.pool_id), q.candidate_id)
+
+    @router.get("/v1/dashboard/rounds", summary="Round history from the controller's manifests")
+    async def rounds() -> JSONResponse:
+        return JSONResponse(await asyncio.to_thread(read_rounds, cfg.runs_dir), headers=NO_STORE)
+
+    return router
