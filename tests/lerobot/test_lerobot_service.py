@@ -45,3 +45,24 @@ def test_act_and_score_over_http_and_grpc(server, tiny_members) -> None:
             np.testing.assert_allclose(res.actions, expected.actions[0].numpy(), atol=1e-4)
             scores = client.score(obs, seed=5)
             assert len(scores) == 2 and all(s["vfd"] > 0 for s in scores)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="uqvla/ensemble.py maps kind 'lerobot.smolvla' to the module 'uqvla.policies.smolvla'; "
+    "the adapter lives in 'uqvla.policies.lerobot' (fix requested from its owner)",
+)
+def test_fresh_process_loads_manifest_without_importing_the_adapter(tiny_ensemble_dir) -> None:
+    """What `uqvla serve --ensemble DIR` does: nothing imports the adapter beforehand."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from uqvla.ensemble import load_ensemble; "
+        "e = load_ensemble(sys.argv[1]); print(type(e.members[0]).__name__)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tiny_ensemble_dir)], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("SmolVLAMember")

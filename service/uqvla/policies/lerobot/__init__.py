@@ -4,6 +4,16 @@ Importing this package registers the member kind "lerobot.smolvla" with uqvla.en
 ``ensemble.json`` can name LeRobot checkpoint folders:
 
     {"version": "v1", "members": [{"kind": "lerobot.smolvla", "path": "member_0"}, ...]}
+
+Entropy / Perplexity baselines (METHOD.md §3) reuse the prefix pass of ``encode``:
+
+    ctxs = [m.encode(observations) for m in members]          # one prefix pass per member
+    res = score_batch(members, observations, seeds, contexts=ctxs)
+    stats = members[0].prefix_token_stats(ctxs[0])          # {"entropy": (N,), "perplexity": (N,)}
+
+Only LeRobot SmolVLA is supported. pi0 / pi05 build without the hub in LeRobot 0.6.1, but
+their classes hard-code Gemma 300M/2B widths, a 257k vocabulary and a SigLIP-So400m vision
+tower (>= 1.3 B parameters), so no tiny offline fixture can be made without patching LeRobot.
 """
 
 from __future__ import annotations

@@ -241,6 +241,37 @@ def make_smolvla_config(
     )
 
 
+def build_smolvla_policy(
+    vlm_dir: str | Path,
+    *,
+    seed: int = 0,
+    sizes: VLMSizes = TINY,
+    stats: Mapping[str, Mapping[str, torch.Tensor]] | None = None,
+    device: str | torch.device = "cpu",
+    **config_kwargs,
+):  # -> tuple[SmolVLAPolicy, preprocessor, postprocessor]
+    """A randomly initialised (seeded) SmolVLA policy and its LeRobot processors, in memory.
+
+    Parameters are created directly on ``device`` (a GPU initialises the 0.45 B-parameter
+    real-size model in seconds); the same seed on the same device gives the same weights.
+    """
+    from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
+    from lerobot.policies.smolvla.processor_smolvla import make_smolvla_pre_post_processors
+
+    config = make_smolvla_config(vlm_dir, sizes, device="cpu", **config_kwargs)
+    action_dim = config.output_features["action"].shape[0]
+    state_dim = config.input_features["observation.state"].shape[0]
+    stats = stats if stats is not None else default_stats(action_dim, state_dim)
+    # Processors stay on the CPU (the member moves model inputs to its device).
+    pre, post = make_smolvla_pre_post_processors(config, dataset_stats=stats)
+    config.device = str(device)
+    devices = [torch.device(device)] if torch.device(device).type == "cuda" else []
+    with torch.random.fork_rng(devices=devices), torch.device(device):  # caller's RNG untouched
+        torch.manual_seed(seed)
+        policy = SmolVLAPolicy(config).eval()
+    return policy, pre, post
+
+
 def build_smolvla_checkpoint(
     out: str | Path,
     *,
@@ -253,24 +284,39 @@ def build_smolvla_checkpoint(
 
     Deterministic: the same seed and sizes give byte-identical ``model.safetensors``.
     """
-    from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
-    from lerobot.policies.smolvla.processor_smolvla import make_smolvla_pre_post_processors
-
     from uqvla.policies.lerobot.checkpoint import save_smolvla_checkpoint
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     vlm_dir = build_vlm_dir(out / VLM_DIRNAME, sizes)
-    config = make_smolvla_config(vlm_dir, sizes, **config_kwargs)
-    action_dim = config.output_features["action"].shape[0]
-    state_dim = config.input_features["observation.state"].shape[0]
-    stats = stats if stats is not None else default_stats(action_dim, state_dim)
-    with torch.random.fork_rng(devices=[]):  # leave the caller's RNG alone
-        torch.manual_seed(seed)
-        policy = SmolVLAPolicy(config).eval()
-    pre, post = make_smolvla_pre_post_processors(config, dataset_stats=stats)
+    policy, pre, post = build_smolvla_policy(
+        vlm_dir, seed=seed, sizes=sizes, stats=stats, **config_kwargs
+    )
     save_smolvla_checkpoint(policy, pre, post, out, vlm_dir=vlm_dir)
     return out
+
+
+def build_smolvla_member(
+    workdir: str | Path,
+    *,
+    seed: int = 0,
+    sizes: VLMSizes = TINY,
+    device: str | torch.device = "cpu",
+    **config_kwargs,
+):  # -> SmolVLAMember
+    """An in-memory SmolVLA member (nothing written but the small backbone config files in
+    ``workdir``), e.g. for benchmarks at real sizes where saving weights would be wasted time."""
+    from uqvla.policies.lerobot.checkpoint import LoadedSmolVLA
+    from uqvla.policies.lerobot.member import SmolVLAMember
+
+    vlm_dir = Path(workdir) / VLM_DIRNAME
+    if not (vlm_dir / "config.json").is_file():
+        build_vlm_dir(vlm_dir, sizes)
+    policy, pre, post = build_smolvla_policy(
+        vlm_dir, seed=seed, sizes=sizes, device=device, **config_kwargs
+    )
+    loaded = LoadedSmolVLA(policy, pre, post, Path(workdir), vlm_dir)
+    return SmolVLAMember(loaded)
 
 
 def build_smolvla_ensemble(
