@@ -51,7 +51,7 @@ def build_default_ensemble(
     seed: int = 0,
     *,
     num_members: int = 2,
-    steps: int = 300,
+    steps: int = 400,
     batch_size: int = 32,
     num_episodes: int = 40,
     episode_len: int = 60,

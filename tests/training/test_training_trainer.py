@@ -172,6 +172,7 @@ def test_training_is_seeded_and_warm_starts(tables) -> None:
     assert torch.equal(before["action_norm.mean"], a.action_norm.mean)  # stats fixed on warm start
 
 
+@pytest.mark.slow
 def test_low_dim_training_beats_trivial_baselines(tables) -> None:
     pre, _ = tables
     cfg = dataclasses.replace(LOW, hidden_dim=128)

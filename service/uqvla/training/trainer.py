@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -191,7 +192,7 @@ def train_ensemble(
             member = copy.deepcopy(init[i % len(init)])
         else:
             member = new_member(policy_config, [pre, new], seed=1_000 + seed)  # type: ignore[arg-type]
-        cfg = TrainConfig(**{**train_config.__dict__, "seed": seed})
+        cfg = dataclasses.replace(train_config, seed=seed)
         results.append(train_member(member, pre, new, cfg, desc=f"member {i}"))
         members.append(member)
     return members, results
