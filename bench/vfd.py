@@ -112,6 +112,30 @@ def timed_pair(
     return statistics.median(times_a), statistics.median(times_b), out_a, out_b
 
 
+def call_cost_floor(
+    members: Sequence[FlowPolicy], one: Sequence[Observation], b: int, steps: int, reps: int
+) -> dict[str, float]:
+    """Median cost (s) of single member calls at batch 1, and the act / plain ratio they imply:
+    act = M encodes + M calls on B rows (s = 0) + M (N_s - 1) calls on M*B rows;
+    plain = 1 encode + N_s calls on 1 row. On a CPU a call on M*B rows costs more than one on
+    a single row, which puts the floor above the 2x of a latency-bound device."""
+    member, spec, m = members[0], members[0].spec, len(members)
+    with torch.no_grad():
+        ctx = member.encode(one)
+
+        def call(rows: int) -> Callable[[], object]:
+            x = torch.randn(1, rows, spec.chunk_len, spec.model_action_dim, device=member.device)
+            s = torch.full((1, rows), 0.5, device=member.device)
+            return lambda: member.velocity(ctx, x, s)
+
+        device = member.device
+        t_enc, t_v1, _, _ = timed_pair(lambda: member.encode(one), call(1), reps, device)
+        t_vb, t_vmb, _, _ = timed_pair(call(b), call(m * b), reps, device)
+    act = m * t_enc + m * t_vb + m * (steps - 1) * t_vmb
+    plain = t_enc + steps * t_v1
+    return {"encode": t_enc, "v1": t_v1, "vmb": t_vmb, "ratio": act / plain}
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -163,6 +187,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         device,
     )
 
+    floor = call_cost_floor(members, one, b, steps, reps=rep_act)
+
     rows = [
         (f"score {args.batch} obs: batched VFD", t_batched, ""),
         (f"score {args.batch} obs: naive reference", t_naive, ""),
@@ -170,6 +196,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         ("act batch 1: action + VFD", t_act, ""),
         ("act batch 1: plain sampling", t_plain, ""),
         ("  latency ratio act+VFD / plain", None, f"{t_act / t_plain:6.2f}x (target <= 2.5x)"),
+        (
+            "  member-call floor of that ratio",
+            None,
+            f"{floor['ratio']:6.2f}x (from the calls below)",
+        ),
+        ("member call: encode (1 obs)", floor["encode"], ""),
+        ("member call: velocity R=1", floor["v1"], ""),
+        (f"member call: velocity R={len(members) * b}", floor["vmb"], ""),
     ]
     print(f"{'measurement':<40} {'median ms':>10}  ratio")
     for name, seconds, note in rows:

@@ -425,6 +425,8 @@ def test_bad_arguments_name_the_field() -> None:
         score_batch(mem, obs, [1, 2], noise_mode="both")
     with pytest.raises(ValueError, match="^estimators"):
         score_batch(mem, obs, [1, 2], estimators=("vfd", "entropy"))
+    with pytest.raises(ValueError, match="^estimators"):
+        score_batch(mem, obs, [1, 2], estimators="gu")
     with pytest.raises(ValueError, match="^num_samples"):
         score_batch(mem, obs, [1, 2], num_samples=0)
     with pytest.raises(ValueError, match="^num_steps"):

@@ -43,8 +43,10 @@ _STREAMS = {"vfd": 0, "action_l2": 1, "ace": 2, "decu": 3, "gu": 4}
 
 @dataclass
 class BatchedResult:
-    actions: torch.Tensor  # (N, H, D) env units: member 0's first sample of the VFD integration
-    scores: dict[str, torch.Tensor]  # estimator -> (N,) float64; always has "vfd"
+    actions: (
+        torch.Tensor
+    )  # (N, H, D) env units (CPU): member 0's first sample of the VFD integration
+    scores: dict[str, torch.Tensor]  # estimator -> (N,) float64 (CPU); always has "vfd"
 
 
 # ----------------------------------------------------------------------------------- noise
@@ -237,6 +239,8 @@ def score_batch(
     num_steps = _positive("num_steps", num_steps)
     if noise_mode not in NOISE_MODES:
         raise ValueError(f"noise_mode: must be one of {NOISE_MODES}, got {noise_mode!r}")
+    if isinstance(estimators, str):
+        raise ValueError(f"estimators: pass a sequence of names, not the string {estimators!r}")
     unknown = [e for e in estimators if e not in ESTIMATORS]
     if unknown:
         raise ValueError(f"estimators: unknown {unknown}; known: {ESTIMATORS}")
@@ -266,7 +270,7 @@ def score_batch(
         field = _StackedField(members, ctxs, owners, b, num_steps, d, cross=True)
         x1 = euler_integrate(field, x0.to(device), num_steps)
         scores = {"vfd": field.disagreement(n) / (len(owners) * (m - 1) * num_steps)}
-        actions = members[0].to_env_actions(x1[:, 0])
+        actions = members[0].to_env_actions(x1[:, 0]).cpu()
 
         # --- baselines ---------------------------------------------------------------------
         c = num_baseline_samples or b
@@ -379,4 +383,4 @@ def sample_actions(
         field = _StackedField(
             [member], [ctx], [0], 1, num_steps, member.spec.action_dim, cross=False
         )
-        return member.to_env_actions(euler_integrate(field, x0, num_steps)[:, 0])
+        return member.to_env_actions(euler_integrate(field, x0, num_steps)[:, 0]).cpu()
