@@ -10,9 +10,18 @@ import torch
 from conftest import make_observations
 from safetensors.torch import load_file
 
+from uqvla.ensemble import load_ensemble
 from uqvla.policies.lerobot import SmolVLAMember
-from uqvla.policies.lerobot.finetune import FinetuneConfig, _Pool, finetune_smolvla
+from uqvla.policies.lerobot.finetune import (
+    FinetuneConfig,
+    _Pool,
+    finetune_smolvla,
+    finetune_smolvla_ensemble,
+)
+from uqvla.server.launch import serve_in_thread
+from uqvla.server.settings import ServerSettings
 from uqvla.training.synthetic import make_synthetic_dataset
+from uqvla_client import connect
 
 
 @pytest.fixture(scope="module")
@@ -55,3 +64,40 @@ def test_pool_concatenates_datasets(datasets) -> None:
     assert item["action"].shape == (50, 7)
     assert bool(item["action_is_pad"][-1])  # chunk runs past the 8-frame episode
     assert int(item["frame_index"]) == 4
+
+
+def test_ensemble_round_trains_each_member_with_its_own_seed(
+    tmp_path, tiny_ensemble_dir, datasets
+) -> None:
+    out = tmp_path / "round_2"
+    cfg = FinetuneConfig(steps=2, batch_size=2, warmup_steps=1, seed=10)
+    history = finetune_smolvla_ensemble(
+        tiny_ensemble_dir, out, [datasets[0]], [datasets[1]], cfg, version="r2", progress=False
+    )
+    assert len(history["loss"]) == 2 and history["loss"][0] != history["loss"][1]
+    ens = load_ensemble(out)
+    assert ens.version == "r2" and [m.spec.kind for m in ens.members] == ["lerobot.smolvla"] * 2
+    for i in range(2):
+        before = load_file(tiny_ensemble_dir / f"member_{i}" / "model.safetensors")
+        after = load_file(out / f"member_{i}" / "model.safetensors")
+        assert not torch.equal(
+            before["model.action_out_proj.weight"], after["model.action_out_proj.weight"]
+        )
+
+
+def test_service_reloads_the_finetuned_round(tmp_path, tiny_ensemble_dir, datasets) -> None:
+    out = tmp_path / "round_3"
+    cfg = FinetuneConfig(steps=1, batch_size=2, warmup_steps=1, seed=3)
+    finetune_smolvla_ensemble(
+        tiny_ensemble_dir, out, [datasets[0]], [datasets[1]], cfg, version="r3", progress=False
+    )
+    settings = ServerSettings(
+        ensemble_dir=tiny_ensemble_dir, http_port=0, grpc_port=0, num_samples=2, num_steps=2
+    )
+    with serve_in_thread(settings) as handle, connect(handle.http_url, timeout=60) as client:
+        before = client.act(make_observations(1)[0], seed=1)
+        assert before.ensemble_version == "tiny-smolvla"
+        client.reload(str(out))
+        after = client.act(make_observations(1)[0], seed=1)
+        assert after.ensemble_version == "r3"
+        assert not np.allclose(before.actions, after.actions)

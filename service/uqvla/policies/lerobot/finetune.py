@@ -15,9 +15,12 @@ them between rounds would silently shift what the existing weights mean.
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +29,7 @@ from torch.utils.data import default_collate
 from tqdm.auto import tqdm
 
 from uqvla.policies.lerobot.checkpoint import load_smolvla_checkpoint, save_smolvla_checkpoint
+from uqvla.policies.lerobot.member import KIND
 from uqvla.training.sampler import ReplayMixtureSampler
 from uqvla.training.schedule import make_optimizer
 
@@ -129,4 +133,53 @@ def finetune_smolvla(
             history["lr"].append(float(scheduler.get_last_lr()[0]))
     policy.eval()
     save_smolvla_checkpoint(policy, pre, loaded.postprocessor, out_dir, vlm_dir=loaded.vlm_dir)
+    return history
+
+
+def finetune_smolvla_ensemble(
+    ensemble_dir: str | Path,
+    out_dir: str | Path,
+    pre_roots: Sequence[str | Path],
+    new_roots: Sequence[str | Path] = (),
+    config: FinetuneConfig = FinetuneConfig(),
+    *,
+    version: str,
+    device: str | torch.device = "cpu",
+    progress: bool = True,
+) -> dict[str, list[list[float]]]:
+    """One controller round for an ensemble of SmolVLA members.
+
+    Member i warm-starts from its own previous checkpoint and trains with seed
+    ``config.seed + i`` (its own data order and flow noise), as in METHOD.md §5. Writes
+    ``out_dir/member_i`` and, last and atomically, ``out_dir/ensemble.json`` with ``version``,
+    so the service can reload ``out_dir`` (``POST /v1/admin/reload``).
+    """
+    src = Path(ensemble_dir)
+    manifest = json.loads((src / "ensemble.json").read_text())
+    entries = manifest.get("members") or []
+    if not entries or any(e.get("kind") != KIND for e in entries):
+        raise ValueError(f"{src / 'ensemble.json'}: every member must have kind {KIND!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    history: dict[str, list[list[float]]] = {"loss": [], "lr": []}
+    new_entries = []
+    for i, entry in enumerate(entries):
+        cfg = replace(config, seed=config.seed + i)
+        h = finetune_smolvla(
+            src / entry["path"],
+            out / f"member_{i}",
+            pre_roots,
+            new_roots,
+            cfg,
+            device=device,
+            progress=progress,
+        )
+        history["loss"].append(h["loss"])
+        history["lr"].append(h["lr"])
+        new_entries.append({"kind": KIND, "path": f"member_{i}"})
+    text = json.dumps({"version": version, "members": new_entries}, indent=2) + "\n"
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=".ensemble-", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, out / "ensemble.json")
     return history
