@@ -74,3 +74,19 @@ def test_spec(tiny_members) -> None:
     )
     assert spec.cameras == ("agentview", "wrist")
     assert spec.image_size == (128, 128)
+
+
+def test_camera_map_round_trip(tmp_path: Path, tiny_ensemble_dir: Path) -> None:
+    """A robot whose cameras are named differently: the map is saved beside the checkpoint."""
+    from uqvla.policies.lerobot import save_smolvla_member
+
+    cams = {"observation.images.agentview": "front", "observation.images.wrist": "hand"}
+    member = SmolVLAMember.from_checkpoint(tiny_ensemble_dir / "member_0", camera_map=cams)
+    assert member.spec.cameras == ("front", "hand")
+    save_smolvla_member(member, tmp_path / "renamed")
+    again = SmolVLAMember.from_checkpoint(tmp_path / "renamed")
+    assert again.camera_map == cams
+    with pytest.raises(ValueError, match="image keys"):
+        SmolVLAMember.from_checkpoint(
+            tiny_ensemble_dir / "member_0", camera_map={"observation.images.top": "top"}
+        )

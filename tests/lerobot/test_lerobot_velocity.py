@@ -143,3 +143,25 @@ def test_velocity_rejects_wrong_shapes(tiny_members) -> None:
         member.velocity(ctx, torch.zeros(1, 1, 50, 7), torch.zeros(1, 1))
     with pytest.raises(ValueError, match="observations"):
         member.velocity(ctx, torch.zeros(2, 1, 50, 32), torch.zeros(2, 1))
+
+
+@torch.no_grad()
+def test_mixed_image_sizes_in_one_batch_match_each_alone(tiny_members) -> None:
+    """Requests from robots with different cameras can share a batch without changing results."""
+    member = tiny_members[0]
+    small, large = make_observations(1, seed=30, size=96)[0], make_observations(1, seed=31)[0]
+    both = member.encode([small, large])
+    x = torch.randn(2, 2, 50, 32, generator=torch.Generator().manual_seed(1))
+    s = torch.full((2, 2), 0.4)
+    v_both = member.velocity(both, x, s)
+    for n, o in enumerate((small, large)):
+        alone = member.velocity(member.encode([o]), x[n : n + 1], s[n : n + 1])
+        torch.testing.assert_close(v_both[n : n + 1], alone, atol=2e-5, rtol=1e-4)
+
+
+def test_to_env_actions_keeps_leading_dims(tiny_members) -> None:
+    member = tiny_members[0]
+    x = torch.randn(2, 3, 50, 32, dtype=torch.float64)
+    env = member.to_env_actions(x)
+    assert env.shape == (2, 3, 50, 7) and env.dtype == torch.float64
+    torch.testing.assert_close(env[1, 2], member.to_env_actions(x[1, 2][None])[0])

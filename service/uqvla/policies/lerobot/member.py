@@ -128,6 +128,9 @@ class SmolVLAMember(nn.Module):
                 "camera_map": dict(self.camera_map),
             },
         )
+        # SmolVLA's resize_imgs_with_padding is (width, height); None = no resizing.
+        r = cfg.resize_imgs_with_padding
+        self._resize_hw = (int(r[1]), int(r[0])) if r else None
         # How many prefix (VLM + KV cache) forward passes / observations this member ran.
         self.prefix_passes = 0
         self.prefix_observations = 0
@@ -156,7 +159,9 @@ class SmolVLAMember(nn.Module):
 
     def prepare_inputs(self, observations: Sequence[Observation]) -> dict[str, Any]:
         """LeRobot's preprocessing, then its image/state preparation: the model's inputs."""
-        raw = observations_to_batch(observations, self.camera_map, self.state_dim)
+        raw = observations_to_batch(
+            observations, self.camera_map, self.state_dim, resize_hw=self._resize_hw
+        )
         batch = self.preprocessor(raw)
         dev = self.device
         batch = {k: (v.to(dev) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}

@@ -41,12 +41,37 @@ def _image_tensor(obs_index: int, camera: str, image: Any) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(arr)).permute(2, 0, 1).float() / 255.0
 
 
+def _stack_images(
+    images: list[torch.Tensor], camera: str, resize_hw: tuple[int, int] | None
+) -> torch.Tensor:
+    """Stack one camera's (3, H, W) images. Mixed sizes (requests from different robots
+    batched together) are first brought to the model's input size with LeRobot's own
+    ``resize_with_pad``, which is exactly what the policy would do to each alone (it is the
+    identity on an image already at that size), so batching does not change any result."""
+    if all(img.shape == images[0].shape for img in images):
+        return torch.stack(images)
+    if resize_hw is None:
+        shapes = sorted({tuple(img.shape[1:]) for img in images})
+        raise ObservationError(
+            f"observation.images[{camera}]", f"image sizes differ within one batch: {shapes}"
+        )
+    from lerobot.policies.common.vla_utils import resize_with_pad
+
+    h, w = resize_hw
+    return torch.cat([resize_with_pad(img[None], h, w, pad_value=0) for img in images])
+
+
 def observations_to_batch(
     observations: Sequence[Observation],
     camera_map: Mapping[str, str],
     state_dim: int,
+    resize_hw: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """Stack N observations into LeRobot's raw (unnormalized, untokenized) batch."""
+    """Stack N observations into LeRobot's raw (unnormalized, untokenized) batch.
+
+    resize_hw: the model's (height, width) input size, used only to reconcile mixed image
+    sizes within one batch.
+    """
     if len(observations) == 0:
         raise ObservationError("observations", "need at least one observation")
     for i, obs in enumerate(observations):
@@ -62,15 +87,8 @@ def observations_to_batch(
                     f"observation {i}: camera missing (the policy reads it as {key}); "
                     f"got {sorted(obs.images)}",
                 )
-            img = _image_tensor(i, camera, obs.images[camera])
-            if images and img.shape != images[0].shape:
-                raise ObservationError(
-                    f"observation.images[{camera}]",
-                    f"observation {i}: shape {tuple(img.shape[1:])} differs from observations[0]'s "
-                    f"{tuple(images[0].shape[1:])} within one batch",
-                )
-            images.append(img)
-        batch[key] = torch.stack(images)
+            images.append(_image_tensor(i, camera, obs.images[camera]))
+        batch[key] = _stack_images(images, camera, resize_hw)
     states = []
     for i, obs in enumerate(observations):
         state = np.asarray(obs.state, dtype=np.float32)
