@@ -107,6 +107,7 @@ def test_pool_scores_before_and_after_select_match_save(http):
     assert [t["task_id"] for t in before["tasks"]] == list(TASKS)
     assert all(t["mean_score"] is None and t["weight"] is None for t in before["tasks"])
     assert before["tasks"][0]["instruction"] == "put the bowl away"
+    assert before["tasks"][1]["instruction"] == "do drawer"  # from the observations
 
     sel = http.post(
         "/v1/select",

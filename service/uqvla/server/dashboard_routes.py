@@ -208,7 +208,11 @@ class PoolCache:
                 self._views.move_to_end(key)
                 return self._views[key]
         candidates, thumbnails = [], {}
+        instructions = dict(row.task_instructions)
         for c in self._s.store.candidates(pool_id):
+            obs = pb.Observation.FromString(c.observation)
+            if obs.instruction:  # as select does: the pool's text first, else the observation's
+                instructions.setdefault(c.task_id, obs.instruction)
             candidates.append(
                 {
                     "candidate_id": c.candidate_id,
@@ -216,11 +220,11 @@ class PoolCache:
                     "init_state_id": c.init_state_id,
                 }
             )
-            images = pb.Observation.FromString(c.observation).images
+            images = obs.images
             name = self._camera if self._camera in images else next(iter(sorted(images)), None)
             if name is not None:
                 thumbnails[c.candidate_id] = _thumbnail(tensor_from_pb(images[name]))
-        view = PoolView(row.created_at, dict(row.task_instructions), candidates, thumbnails)
+        view = PoolView(row.created_at, instructions, candidates, thumbnails)
         with self._lock:
             self._views[key] = view
             while len(self._views) > POOL_CACHE_SIZE:

@@ -147,6 +147,7 @@ async function refreshPools() {
     sel.dataset.sig = sig;
   }
   show($("#task-empty"), !state.pools.length);
+  show($("#pool-controls"), !!state.pools.length);
 }
 
 async function refreshScores() {
@@ -170,6 +171,7 @@ function renderScores() {
   const candTable = $("#candidate-table");
   show(taskTable, !!s);
   show(candTable, !!s);
+  show($("#candidate-section"), !!s);
   show($("#task-filter-clear"), !!state.taskFilter);
   if (!s) {
     $("#pool-state").textContent = "";
@@ -298,7 +300,10 @@ function traceSvg(ep, th) {
   const raw = ep.decisions.map((d) => (d.scores && d.scores[est] !== undefined ? d.scores[est] : d.vfd));
   const vals = windowed(raw, th ? th.window : 1);
   const n = vals.length;
-  const ymax = Math.max(1e-9, ...vals, th ? th.threshold : 0) * 1.12;
+  // A threshold far above the trace would flatten it: then keep the data's scale and say so.
+  const dataMax = Math.max(1e-9, ...vals);
+  const offScale = th && th.threshold > 3 * dataMax;
+  const ymax = Math.max(dataMax, th && !offScale ? th.threshold : 0) * 1.12;
   const x = (i) => L + (n <= 1 ? 0 : (i / (n - 1)) * (W - L - R));
   const y = (v) => T + (1 - v / ymax) * (H - T - B);
   const pts = vals.map((v, i) => `${x(i).toFixed(1)},${y(v).toFixed(1)}`).join(" ");
@@ -306,7 +311,9 @@ function traceSvg(ep, th) {
     const d = ep.decisions[i];
     return `<circle class="trace-dot${d.alarm ? " alarm" : ""}" cx="${x(i).toFixed(1)}" cy="${y(v).toFixed(1)}" r="${d.alarm ? 4.5 : 2.5}"><title>step ${d.step}: ${fmt(v)}${d.alarm ? " — ALARM" : ""}</title></circle>`;
   }).join("");
-  const thr = th ? `<line class="threshold-line" x1="${L}" x2="${W - R}" y1="${y(th.threshold).toFixed(1)}" y2="${y(th.threshold).toFixed(1)}"></line>
+  const thr = offScale
+    ? `<text class="threshold-label" x="${W - R}" y="${T + 8}" text-anchor="end">threshold ${fmt(th.threshold, 3)} ↑ (off scale)</text>`
+    : th ? `<line class="threshold-line" x1="${L}" x2="${W - R}" y1="${y(th.threshold).toFixed(1)}" y2="${y(th.threshold).toFixed(1)}"></line>
      <text class="threshold-label" x="${W - R}" y="${(y(th.threshold) - 4).toFixed(1)}" text-anchor="end">threshold ${fmt(th.threshold, 3)}</text>` : "";
   const first = ep.decisions.length ? ep.decisions[0].step : 0;
   const last = ep.decisions.length ? ep.decisions[n - 1].step : 0;
