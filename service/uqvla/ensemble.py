@@ -32,7 +32,7 @@ _LOADERS: dict[str, MemberLoader] = {}
 _SAVERS: dict[str, MemberSaver] = {}
 # Kinds whose adapter module registers itself on import; imported lazily on first use so a
 # manifest naming them works without the caller importing the adapter first.
-_PLUGIN_MODULES: dict[str, str] = {"lerobot.smolvla": "uqvla.policies.smolvla"}
+_PLUGIN_MODULES: dict[str, str] = {"lerobot.smolvla": "uqvla.policies.lerobot"}
 
 # Fields every member must agree on for the scores to be defined (same chunk space).
 _SHARED_SPEC_FIELDS = ("chunk_len", "action_dim", "model_action_dim")

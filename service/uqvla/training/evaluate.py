@@ -55,5 +55,5 @@ def evaluate_member(
         "action_mse": masked_mse((sampled - truth).pow(2), m).item(),
         "action_mse_mean_chunk": masked_mse((mean_chunk - truth).pow(2), m).item(),
         "action_mse_random_chunk": masked_mse((truth[other] - truth).pow(2), m * m[other]).item(),
-        "frames": float(len(rows)),
+        "eval_frames": float(len(rows)),
     }
