@@ -217,13 +217,20 @@ def _query_jobs(args, runner: RunnerConfig, common: dict) -> list[EpisodeJob]:
 
 
 def _calibrate(args: argparse.Namespace, jobs: list[EpisodeJob]) -> None:
-    from uqvla_client import connect
+    from uqvla_client import ServiceError, connect
 
     tasks = sorted({j.task_id for j in jobs})
     rows = []
     with connect(args.service, token=args.token) as client:
         for task_id in tasks:
-            for th in client.calibrate(task_id=task_id, quantile=args.quantile, window=args.window):
+            try:
+                thresholds = client.calibrate(
+                    task_id=task_id, quantile=args.quantile, window=args.window
+                )
+            except ServiceError as exc:  # e.g. no successful rollout of this task yet
+                rows.append((task_id, f"not calibrated: {exc.code} {exc.message}", "", ""))
+                continue
+            for th in thresholds:
                 rows.append(
                     (
                         th.get("task_id", task_id),

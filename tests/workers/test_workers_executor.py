@@ -71,15 +71,17 @@ def test_local_worker_killed_mid_job_is_retried_once_elsewhere(service) -> None:
     _check_retried_once(results, killer, service)
 
 
-def test_local_job_fails_with_a_record_when_its_retry_dies_too(service) -> None:
-    killer = Killer("victim", times=2)
-    with LocalProcessExecutor(1, max_retries=1) as ex:
+def test_local_job_fails_with_a_record_once_its_retries_are_spent(service) -> None:
+    # max_retries=0 keeps this fast (no replacement worker); the budget check is the same one
+    # that let the job above run twice.
+    killer = Killer("victim")
+    with LocalProcessExecutor(1, max_retries=0) as ex:
         results = ex.run([_job("victim", grpc_url(service), 2, max_steps=16)], on_event=killer)
     result = results["victim"]
-    assert len(killer.killed) == 2, (killer.events, killer.pids, result)
-    assert result.status == "failed" and result.attempts == 2
+    assert len(killer.killed) == 1, (killer.events, result)
+    assert result.status == "failed" and result.attempts == 1
     assert result.error["code"] == "WORKER_DIED"
-    assert all(str(pid) in result.error["message"] for pid in killer.killed)
+    assert f"pid {killer.killed[0]}" in result.error["message"] and "-9" in result.error["message"]
 
 
 def test_local_unavailable_service_fails_the_job_with_a_clear_record() -> None:

@@ -151,3 +151,32 @@ def test_collect_job_publishes_one_episode_per_job_id(env, tmp_path) -> None:
     strict = run_job(EpisodeJob(**{**job.__dict__, "job_id": "c2", "keep_failed": False}), ctx)
     assert strict.status == "failed" and strict.error["code"] == "EXPERT_FAILED"
     assert open_demonstrations(root).num_episodes == 1
+
+
+def test_collect_job_answers_a_save_query_on_the_service(service, env, tmp_path) -> None:
+    from uqvla_sim.pools import pool_candidates
+
+    with connect(grpc_url(service)) as client:
+        client.register_pool("pool-w", pool_candidates(env, [0, 1, 2]))
+        (query,) = client.select_queries("pool-w", 1, seed=0)["queries"]
+        job = EpisodeJob(
+            job_id=f"query-{query['query_id']}",
+            mode="collect",
+            task_id=query["task_id"],
+            init_state_id=int(query["init_state_id"]),
+            service=grpc_url(service),
+            camera_size=CAMERA_SIZE,
+            dataset_root=str(tmp_path / "demos"),
+            runner=RunnerConfig(max_steps=2),
+            keep_failed=True,
+            query_id=query["query_id"],
+            query_index=0,
+        )
+        result = run_job(job, WorkerContext(make_env=lambda *a, **kw: env))
+        assert result.ok, result.error
+        recorded = client.list_queries(status="recorded", pool_id="pool-w")
+    assert [q["query_id"] for q in recorded] == [query["query_id"]]
+    (row,) = episode_metadata(tmp_path / "demos")
+    assert row["query_id"] == query["query_id"] and row["task_id"] == query["task_id"]
+    ds = open_demonstrations(tmp_path / "demos")
+    assert int(ds[0]["init_state_id"]) == int(query["init_state_id"])

@@ -121,6 +121,9 @@ class LocalProcessExecutor(Executor):
         self._queue.append(_JobState(job))
 
     def _fill_workers(self) -> None:
+        for w in self._workers:  # an idle worker may have died between jobs
+            if w.job is None and not w.process.is_alive():
+                w.dead = True
         alive = [w for w in self._workers if not w.dead]
         self._workers = alive
         needed = min(self.num_workers, len(alive) + len(self._queue)) - len(alive)

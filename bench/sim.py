@@ -1,0 +1,173 @@
+"""Sim-worker benchmark (one run):
+
+1. control steps/s of policy rollouts against a local service, rendering the cameras only at
+   decisions (the runner's default) vs rendering at every control step (target >= 5x);
+   the same two loops without the service (scripted expert acting) isolate the simulator.
+2. episode throughput with 1 vs 2 local worker processes (warm workers: start-up excluded).
+
+The service runs in its own process (an untrained 2-member default-policy ensemble: the
+compute per ``act`` is that of the real default model) so it does not share the runner's GIL.
+
+    MUJOCO_GL=egl .venv/bin/python bench/sim.py [--steps 60] [--episodes 4] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from uqvla_client import connect  # noqa: E402
+from uqvla_sim.executor import LocalProcessExecutor  # noqa: E402
+from uqvla_sim.jobs import EpisodeJob  # noqa: E402
+from uqvla_sim.runner import RunnerConfig, run_policy_episode  # noqa: E402
+
+
+def _serve(conn, camera_size: int, chunk_len: int) -> None:
+    """Child process: a real server on ephemeral loopback ports until told to stop."""
+    from uqvla.ensemble import make_random_ensemble, save_ensemble
+    from uqvla.policies.default import DefaultPolicyConfig
+    from uqvla.server.launch import serve_in_thread
+    from uqvla.server.settings import ServerSettings
+
+    config = DefaultPolicyConfig(
+        chunk_len=chunk_len, image_size=(camera_size, camera_size), feature_dim=14
+    )
+    path = Path(tempfile.mkdtemp()) / "ensemble"
+    save_ensemble(make_random_ensemble(2, config=config).members, path, version="bench-random")
+    handle = serve_in_thread(
+        ServerSettings(ensemble_dir=path, http_port=0, grpc_port=0, log_json=False)
+    )
+    conn.send(f"grpc://{handle.grpc_address}")
+    conn.recv()  # block until the parent is done
+    handle.stop()
+
+
+def steps_per_second(env, client, *, steps: int, execute: int, every_step: bool) -> dict:
+    config = RunnerConfig(execute_steps=execute, max_steps=steps, render_every_step=every_step)
+    run_policy_episode(env, client, init_state_id=0, config=RunnerConfig(max_steps=execute))
+    start = time.perf_counter()
+    rec = run_policy_episode(env, client, init_state_id=1, config=config)
+    wall = time.perf_counter() - start
+    return {
+        "steps": rec.steps,
+        "decisions": len(rec.decisions),
+        "steps_per_s": rec.steps / wall,
+        "render_s": rec.render_s,
+        "physics_s": rec.physics_s,
+        "service_s": rec.service_s,
+    }
+
+
+def sim_only_steps_per_second(env, *, steps: int, execute: int, every_step: bool) -> float:
+    """The expert acts, no service: rendering at every step vs at every ``execute``-th step."""
+    env.reset(2)
+    start = time.perf_counter()
+    for t in range(steps):
+        if every_step or t % execute == 0:
+            env.observe(render=True)
+        env.step(env.expert_action())
+    return steps / (time.perf_counter() - start)
+
+
+def episode_throughput(service: str, *, workers: int, episodes: int, steps: int, size: int):
+    def job(i: int, tag: str) -> EpisodeJob:
+        return EpisodeJob(
+            job_id=f"{tag}-{workers}-{i}",
+            mode="evaluate",
+            task_id=_task_id(),
+            init_state_id=i % 50,
+            service=service,
+            camera_size=size,
+            runner=RunnerConfig(execute_steps=10, max_steps=steps),
+        )
+
+    with LocalProcessExecutor(workers) as ex:
+        ex.run([job(i, "warm") for i in range(workers)])  # start-up and env build excluded
+        start = time.perf_counter()
+        results = ex.run([job(i, "bench") for i in range(episodes)])
+        wall = time.perf_counter() - start
+    assert all(r.ok for r in results.values()), [r.error for r in results.values() if not r.ok]
+    return {
+        "workers": workers,
+        "episodes": episodes,
+        "wall_s": wall,
+        "eps_per_min": 60 * episodes / wall,
+    }
+
+
+def _task_id() -> str:
+    from uqvla_sim.envs import list_tasks
+
+    return list_tasks("tabletop", "target")[0].task_id
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=60, help="control steps per measured episode")
+    p.add_argument("--execute-steps", type=int, default=10)
+    p.add_argument("--camera-size", type=int, default=128)
+    p.add_argument("--chunk-len", type=int, default=50)
+    p.add_argument("--episodes", type=int, default=4, help="episodes per throughput run")
+    p.add_argument("--episode-steps", type=int, default=40)
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    server = ctx.Process(target=_serve, args=(child, args.camera_size, args.chunk_len))
+    server.start()
+    service = parent.recv()
+    out: dict = {"cpu_count": os.cpu_count(), "args": vars(args), "service": service}
+    try:
+        from uqvla_sim.envs import make_env
+
+        env = make_env(_task_id(), camera_size=args.camera_size)
+        with connect(service) as client:
+            kw = {"steps": args.steps, "execute": args.execute_steps}
+            decisions = steps_per_second(env, client, every_step=False, **kw)
+            every = steps_per_second(env, client, every_step=True, **kw)
+        out["rollout_render_at_decisions"] = decisions
+        out["rollout_render_every_step"] = every
+        out["rollout_speedup"] = decisions["steps_per_s"] / every["steps_per_s"]
+        sim_d = sim_only_steps_per_second(env, every_step=False, **kw)
+        sim_e = sim_only_steps_per_second(env, every_step=True, **kw)
+        out["sim_only_steps_per_s"] = {"render_at_decisions": sim_d, "render_every_step": sim_e}
+        out["sim_only_speedup"] = sim_d / sim_e
+        env.close()
+        tp = [
+            episode_throughput(
+                service,
+                workers=w,
+                episodes=args.episodes,
+                steps=args.episode_steps,
+                size=args.camera_size,
+            )
+            for w in (1, 2)
+        ]
+        out["throughput"] = tp
+        out["throughput_speedup_2_vs_1"] = tp[1]["eps_per_min"] / tp[0]["eps_per_min"]
+    finally:
+        parent.send("stop")
+        server.join(timeout=30)
+    print(json.dumps(out, indent=2))
+    print(
+        f"\nrollout steps/s: {decisions['steps_per_s']:.2f} (render at decisions) vs "
+        f"{every['steps_per_s']:.2f} (every step) -> {out['rollout_speedup']:.1f}x\n"
+        f"sim-only steps/s: {sim_d:.2f} vs {sim_e:.2f} -> {out['sim_only_speedup']:.1f}x\n"
+        f"episodes/min: {tp[0]['eps_per_min']:.2f} (1 worker) vs {tp[1]['eps_per_min']:.2f} "
+        f"(2 workers) -> {out['throughput_speedup_2_vs_1']:.2f}x"
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
