@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from conftest import make_observations
 
 import uqvla.policies.lerobot  # noqa: F401  (registers the "lerobot.smolvla" member kind)
-from uqvla.ensemble import load_ensemble
+from uqvla.ensemble import load_ensemble, save_ensemble
 from uqvla.policies.lerobot import SmolVLAMember
 from uqvla.server.launch import serve_in_thread
 from uqvla.server.settings import ServerSettings
@@ -32,6 +33,15 @@ def test_load_ensemble_gives_smolvla_members(tiny_ensemble_dir) -> None:
     assert ens.spec.kind == "lerobot.smolvla" and ens.version == "tiny-smolvla"
 
 
+def test_save_ensemble_round_trip(tmp_path, tiny_members) -> None:
+    save_ensemble(tiny_members, tmp_path / "saved", version="v9")
+    ens = load_ensemble(tmp_path / "saved")
+    assert ens.version == "v9" and len(ens) == 2
+    for loaded, original in zip(ens.members, tiny_members, strict=True):
+        ref = original.policy.state_dict()
+        assert all(torch.equal(v, ref[k]) for k, v in loaded.policy.state_dict().items())
+
+
 def test_act_and_score_over_http_and_grpc(server, tiny_members) -> None:
     obs = make_observations(2, seed=21)
     expected = score_batch(tiny_members, obs, [5, 6], num_samples=2, num_steps=4)
@@ -47,18 +57,13 @@ def test_act_and_score_over_http_and_grpc(server, tiny_members) -> None:
             assert len(scores) == 2 and all(s["vfd"] > 0 for s in scores)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="uqvla/ensemble.py maps kind 'lerobot.smolvla' to the module 'uqvla.policies.smolvla'; "
-    "the adapter lives in 'uqvla.policies.lerobot' (fix requested from its owner)",
-)
 def test_fresh_process_loads_manifest_without_importing_the_adapter(tiny_ensemble_dir) -> None:
     """What `uqvla serve --ensemble DIR` does: nothing imports the adapter beforehand."""
     import subprocess
     import sys
 
     code = (
-        "import sys; from uqvla.ensemble import load_ensemble; "
+        "import sys; from uqvla.ensemble import load_ensemble, save_ensemble; "
         "e = load_ensemble(sys.argv[1]); print(type(e.members[0]).__name__)"
     )
     out = subprocess.run(

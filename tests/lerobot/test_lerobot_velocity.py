@@ -143,6 +143,8 @@ def test_velocity_rejects_wrong_shapes(tiny_members) -> None:
         member.velocity(ctx, torch.zeros(1, 1, 50, 7), torch.zeros(1, 1))
     with pytest.raises(ValueError, match="observations"):
         member.velocity(ctx, torch.zeros(2, 1, 50, 32), torch.zeros(2, 1))
+    with pytest.raises(ValueError, match="this member"):  # member 1 with member 0's context
+        tiny_members[1].velocity(ctx, torch.zeros(1, 1, 50, 32), torch.zeros(1, 1))
 
 
 @torch.no_grad()

@@ -71,6 +71,7 @@ class SmolVLAContext:
     lang_masks: torch.Tensor  # (N, T) bool
     lang_start: int  # prefix position of the first language token
     state_pos: int  # prefix position of the state token
+    owner: int = 0  # id() of the member that encoded it (contexts are not interchangeable)
     _expanded: dict[int, tuple[torch.Tensor, Any]] = field(default_factory=dict)
 
     def expanded(self, repeats: int) -> tuple[torch.Tensor, Any]:
@@ -219,10 +220,13 @@ class SmolVLAMember(nn.Module):
             lang_masks=inputs["lang_masks"],
             lang_start=lang_start,
             state_pos=lang_start + inputs["lang_tokens"].shape[1],
+            owner=id(self),
         )
 
     @torch.no_grad()
     def velocity(self, ctx: SmolVLAContext, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        if not isinstance(ctx, SmolVLAContext) or ctx.owner != id(self):
+            raise ValueError("ctx was not produced by this member's encode()")
         n, r, h, dm = x.shape
         if n != ctx.num_obs:
             raise ValueError(f"x has {n} observations, the context {ctx.num_obs}")
@@ -268,6 +272,8 @@ class SmolVLAMember(nn.Module):
             if isinstance(ctx_or_observations, SmolVLAContext)
             else self.encode(ctx_or_observations)
         )
+        if ctx.owner != id(self):
+            raise ValueError("ctx was not produced by this member's encode()")
         lm_head = self.model.vlm_with_expert.vlm.lm_head
         valid = ctx.prefix_pad_masks.clone()
         valid[:, ctx.state_pos] = False  # the state token is not a language-model token
