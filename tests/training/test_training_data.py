@@ -115,3 +115,14 @@ def test_sampler_empty_pools_and_errors() -> None:
         ReplayMixtureSampler(5, 5, 1.5, 0)
     with pytest.raises(ValueError, match="frames"):
         ReplayMixtureSampler(0, 0, 0.5, 0)
+
+
+def test_image_cache_limit_is_enforced(image_dataset, monkeypatch) -> None:
+    import uqvla.training.dataset as dataset
+
+    monkeypatch.setattr(dataset, "MAX_IMAGE_CACHE_BYTES", 36 * 16 * 16 * 3)  # one camera fits
+    load_frames(image_dataset, cameras=("wrist",), image_size=(16, 16), progress=False)
+    with pytest.raises(ValueError, match="smaller image_size"):
+        load_frames(
+            image_dataset, cameras=("agentview", "wrist"), image_size=(16, 16), progress=False
+        )

@@ -26,6 +26,8 @@ STATE_KEY = "observation.state"
 FEATURES_KEY = "observation.features"
 ACTION_KEY = "action"
 IMAGE_PREFIX = "observation.images."
+# Decoded images are cached in RAM; refuse (with the fix in the message) beyond this.
+MAX_IMAGE_CACHE_BYTES = 8 * 2**30
 
 
 @dataclass
@@ -102,6 +104,12 @@ def load_frames(
     starts = np.insert(change, 0, 0)
     episode_end = np.repeat(ends, ends - starts).astype(np.int64)
     has_features = use_features and FEATURES_KEY in table.column_names
+    cache_bytes = len(episode) * image_size[0] * image_size[1] * 3 * len(cameras)
+    if cache_bytes > MAX_IMAGE_CACHE_BYTES:
+        raise ValueError(
+            f"dataset {root}: caching {len(cameras)} camera(s) x {len(episode)} frames at "
+            f"{image_size} needs {cache_bytes / 2**30:.1f} GiB; use a smaller image_size or fewer cameras"
+        )
     images = {
         cam: _decode_images(table, IMAGE_PREFIX + cam, image_size, root, progress)
         if IMAGE_PREFIX + cam in table.column_names
