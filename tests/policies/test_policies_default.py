@@ -239,3 +239,21 @@ def test_load_member_errors(tmp_path) -> None:
     (tmp_path / "config.json").write_text(json.dumps({"kind": "other", "format_version": 1}))
     with pytest.raises(ValueError, match="kind"):
         load_member(tmp_path)
+
+
+def test_empty_batch_and_float64_inputs(policy: DefaultPolicy) -> None:
+    with torch.no_grad():
+        ctx = policy.encode([])
+        assert ctx.cond.shape == (0, SMALL.context_dim)
+        v = policy.velocity(ctx, torch.zeros(0, 3, SMALL.chunk_len, 7), torch.zeros(0, 3))
+        assert v.shape == (0, 3, SMALL.chunk_len, 7)
+        ctx = policy.encode([make_obs(SMALL, np.random.default_rng(6))])
+        x = torch.randn(1, 2, SMALL.chunk_len, 7, dtype=torch.float64)
+        v64 = policy.velocity(ctx, x, torch.full((1, 2), 0.3, dtype=torch.float64))
+        v32 = policy.velocity(ctx, x.float(), torch.full((1, 2), 0.3))
+    assert v64.dtype == torch.float64
+    torch.testing.assert_close(v64.float(), v32)
+    with pytest.raises(ValueError, match="x must be"):
+        policy.velocity(ctx, torch.zeros(1, 2, 3, 7), torch.zeros(1, 2))
+    with pytest.raises(ValueError, match="s must be"):
+        policy.velocity(ctx, torch.zeros(1, 2, SMALL.chunk_len, 7), torch.zeros(1))

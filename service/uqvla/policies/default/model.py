@@ -133,7 +133,7 @@ class DefaultPolicy(nn.Module):
             raise ValueError(f"context holds {ctx.cond.shape[0]} observations, x has {n}")
         t = self.time_mlp(sinusoidal_embedding(s.to(x.device), c.time_embed_dim))  # (N, R, d)
         cond = torch.nn.functional.silu(ctx.cond[:, None, :] + t)
-        h = self.in_proj(x.float().reshape(n, r, -1))
+        h = self.in_proj(x.float().reshape(n, r, c.chunk_len * c.model_action_dim))
         for block in self.blocks:
             h = block(h, cond)
         v = self.out_proj(self.out_norm(h)).reshape(n, r, c.chunk_len, c.model_action_dim)
