@@ -110,8 +110,10 @@ def test_cache_repeated_once_per_shape_and_prefix_once_per_encode(tiny_members) 
         for k in range(10):
             member.velocity(ctx, x, torch.full((4, 6), k / 10))
         first = ctx.expanded(6)[1]
-        member.velocity(ctx, x, torch.full((4, 6), 0.5))
+        again = member.velocity(ctx, x, torch.full((4, 6), 0.5))
         assert ctx.expanded(6)[1] is first  # reused, not rebuilt per step
+        # the cached prefix is restored after every step: the same call gives the same field
+        torch.testing.assert_close(member.velocity(ctx, x, torch.full((4, 6), 0.5)), again)
         assert ctx.expanded(6)[1].layers[0].keys.shape[-2] == ctx.prefix_pad_masks.shape[1]
     finally:
         counter.close()
