@@ -30,4 +30,6 @@ fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 .venv/bin/python -m pip install -q -e ./clients -e '.[sim,dev]'
+# Chromium (Debian's package) for the dashboard's browser tests; never a downloaded browser build.
+bash scripts/install_browser.sh >/dev/null
 echo "setup: done (.venv)"
