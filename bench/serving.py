@@ -156,9 +156,12 @@ def main() -> None:
     ap.add_argument("--num-samples", type=int, default=5)
     ap.add_argument("--num-steps", type=int, default=10)
     ap.add_argument("--max-wait-ms", type=float, default=5.0)
+    ap.add_argument("--torch-threads", type=int, default=None, help="e.g. 1 on a shared CPU")
     ap.add_argument("--json", help="also write the numbers here")
     args = ap.parse_args()
 
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
     config = None
     if args.model == "small":  # same wire payload, a fraction of the compute
         config = DefaultPolicyConfig(
@@ -173,6 +176,7 @@ def main() -> None:
         num_steps=args.num_steps,
         max_wait_ms=args.max_wait_ms,
         max_queue=1024,
+        torch_threads=args.torch_threads,
         log_json=False,
     )
     results: dict[str, object] = {

@@ -37,6 +37,7 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-queue", type=int)
     p.add_argument("--num-samples", type=int)
     p.add_argument("--num-steps", type=int)
+    p.add_argument("--torch-threads", type=int, help="torch intra-op threads (CPU serving)")
     p.add_argument("--log-level", default="INFO")
     p.add_argument("--plain-logs", action="store_true", help="human-readable instead of JSON logs")
 
@@ -51,7 +52,7 @@ def settings_from_args(args: argparse.Namespace):
 
     keys = (
         "ensemble_dir", "host", "http_port", "grpc_port", "db_path", "token", "allow_insecure_bind",
-        "max_batch", "max_wait_ms", "max_queue", "num_samples", "num_steps",
+        "max_batch", "max_wait_ms", "max_queue", "num_samples", "num_steps", "torch_threads",
     )  # fmt: skip
     given = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
     if args.plain_logs:
@@ -91,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uqvla", description="uqvla inference service")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_serve(sub)
+    from uqvla.controller.cli import add_subcommands  # `uqvla run` / `uqvla report`
+
+    add_subcommands(sub, COMMANDS)
     return parser
 
 

@@ -43,6 +43,7 @@ def tiny_settings(**overrides) -> ServerSettings:
         max_batch=8,
         max_wait_ms=2.0,
         log_json=False,
+        torch_threads=1,  # 2 shared cores: OpenMP spinning with 2 threads is ~30x slower
     )
     base.update(overrides)
     return ServerSettings(**base)

@@ -90,6 +90,10 @@ def test_calibrate_from_successful_episodes_then_alarm(http, stub):
         assert r.alarm.triggered == (w > thr.threshold)
     listed = http.get("/v1/thresholds", params={"task_id": "drawer"}).json()["thresholds"]
     assert listed[0]["threshold"] == pytest.approx(expected)
+    # the same calibration over HTTP gives the same threshold
+    body = {"task_id": "drawer", "quantile": 0.9, "window": 2}
+    r = http.post("/v1/thresholds/calibrate", json=body, headers=auth_headers())
+    assert r.status_code == 200 and r.json()["thresholds"][0]["threshold"] == thr.threshold
 
 
 def test_set_threshold_directly_triggers_alarm(http, stub, server):

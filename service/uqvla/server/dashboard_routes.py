@@ -13,6 +13,24 @@ not have yet:
 - ``GET /v1/dashboard/rounds``: the acquisition controller's round manifests, read from
   ``<runs_dir>/round_XXX/manifest.json`` (format in ``MANIFEST_FORMAT`` below).
 
+Round manifest (``MANIFEST_FORMAT``, written by the controller as the last step of a round, so a
+folder without one is a round in progress)::
+
+    <runs_dir>/round_000/manifest.json, round_001/manifest.json, ...
+    {
+      "format": "uqvla.round_manifest/1",     # optional; other values are rejected
+      "round": 3,                             # optional; must equal the folder's number
+      "ensemble_version": "round-003",        # the version evaluated this round
+      "created_at": "2026-12-13T20:00:00Z",   # optional, shown as given
+      "num_demos": 5, "strategy": "save", "estimator": "vfd", "tau": 2.5,   # optional
+      "per_task_success": {"<task_id>": 0.6, ...},      # success rate in [0, 1]
+      "macro_success": 0.55,                  # optional; default: mean of per_task_success
+      "per_task_uncertainty": {"<task_id>": 0.12, ...}  # mean candidate score U_k (finite)
+    }
+
+A bad manifest is listed under ``errors`` (path + message naming the field); the others still
+show.
+
 ``runs_dir`` comes from ``DashboardSettings`` (env ``UQVLA_DASHBOARD_RUNS_DIR``), parsed once
 when the app is built.
 """
@@ -271,6 +289,7 @@ def pool_summary(
         weights = dict(zip(tasks, (float(w) for w in task_weights(u, tau)), strict=True))
     return {
         "pool_id": pool_id,
+        "pool_created_at": view.created_at,  # changes when the pool is re-registered
         "ensemble_version": version,
         "estimator": estimator,
         "tau": tau,
@@ -300,11 +319,11 @@ def dashboard_router(services: Services, settings: DashboardSettings | None = No
     cache = PoolCache(services, cfg.camera)
     router = APIRouter()
 
-    @router.get("/dashboard", response_class=HTMLResponse, summary="Operator dashboard")
+    @router.get("/dashboard", response_class=HTMLResponse, include_in_schema=False)
     async def page() -> Response:
         return FileResponse(STATIC_DIR / "index.html", media_type="text/html", headers=NO_STORE)
 
-    @router.get("/dashboard/static/{name}", summary="Dashboard assets")
+    @router.get("/dashboard/static/{name}", include_in_schema=False)
     async def static(name: str) -> Response:
         if name not in STATIC_FILES:  # a fixed list: no path ever reaches the filesystem
             raise NotFound(f"no dashboard asset {name!r}", field="name")
@@ -326,22 +345,23 @@ def dashboard_router(services: Services, settings: DashboardSettings | None = No
         view = await asyncio.to_thread(cache.get, pool_id)
         return JSONResponse(pool_summary(services, view, pool_id, estimator, tau, key))
 
-    def _png(view: PoolView, candidate_id: str) -> Response:
+    def _png(view: PoolView, candidate_id: str, cache_control: str) -> Response:
         if candidate_id not in view.thumbnails:
             raise NotFound(f"candidate {candidate_id!r} has no camera image", field="candidate_id")
         png = encode_png(view.thumbnails[candidate_id])
-        return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=300"})
+        return Response(png, media_type="image/png", headers={"Cache-Control": cache_control})
 
     @router.get("/v1/dashboard/pools/{pool_id}/candidates/{candidate_id}/image.png")
     async def candidate_image(pool_id: str, candidate_id: str) -> Response:
-        return _png(await asyncio.to_thread(cache.get, pool_id), candidate_id)
+        # the page adds ?v=<pool_created_at>, so a re-registered pool gets new URLs
+        return _png(await asyncio.to_thread(cache.get, pool_id), candidate_id, "max-age=3600")
 
     @router.get("/v1/dashboard/queries/{query_id}/image.png", summary="A query's camera image")
     async def query_image(query_id: str) -> Response:
         q = services.store.get_query(query_id)
         if q is None:
             raise NotFound(f"no query {query_id!r}", field="query_id")
-        return _png(await asyncio.to_thread(cache.get, q.pool_id), q.candidate_id)
+        return _png(await asyncio.to_thread(cache.get, q.pool_id), q.candidate_id, "no-cache")
 
     @router.get("/v1/dashboard/rounds", summary="Round history from the controller's manifests")
     async def rounds() -> JSONResponse:

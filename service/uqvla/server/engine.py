@@ -164,12 +164,16 @@ class Engine:
         try:
             return await asyncio.wait_for(asyncio.shield(item.future), timeout_s)
         except TimeoutError:
-            item.future.cancel()
-            if item in self._pending:  # not started: free its queue slot now
-                self._pending.remove(item)
-                self._queued_obs -= item.size
-                self._observer.on_queue_depth(self._queued_obs)
             raise DeadlineExceeded(f"no result within the {timeout_s:.3f} s deadline") from None
+        finally:
+            # deadline passed or the caller went away (gRPC cancel, HTTP disconnect): free the
+            # queue slot now; a batch already computing just drops this result
+            if not item.future.done():
+                item.future.cancel()
+                if item in self._pending:
+                    self._pending.remove(item)
+                    self._queued_obs -= item.size
+                    self._observer.on_queue_depth(self._queued_obs)
 
     # ---- the scheduler step ----------------------------------------------------------
 

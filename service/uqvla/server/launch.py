@@ -41,6 +41,10 @@ def build_services(
     score_fn: ScoreFn = score_batch,
 ) -> Services:
     """Wire models -> engine -> store -> services; loads the ensemble (errors raise here)."""
+    if settings.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(settings.torch_threads)
     models = ModelManager(loader=loader, default_path=settings.ensemble_dir)
     if ensemble is not None:
         models.install(ensemble)
@@ -63,7 +67,9 @@ def build_services(
 
 def _bind(host: str, port: int) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    # proto=IPPROTO_TCP matters: asyncio only sets TCP_NODELAY on accepted sockets whose proto
+    # says TCP, and without it Nagle + delayed ACKs add ~40 ms to every HTTP response
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((host, port))
     sock.listen(2048)

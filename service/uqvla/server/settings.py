@@ -55,6 +55,12 @@ class ServerSettings(BaseSettings):
     num_steps: int = Field(10, ge=1, le=1000)
     noise_mode: str = "two_way"
 
+    torch_threads: int | None = Field(
+        None,
+        ge=1,
+        description="torch intra-op threads (process-wide); 1 is much faster on a shared or "
+        "oversubscribed CPU, None keeps torch's default",
+    )
     log_json: bool = True
 
     @model_validator(mode="after")

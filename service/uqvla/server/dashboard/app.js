@@ -164,7 +164,7 @@ async function refreshScores() {
 
 function renderScores() {
   const s = state.scores;
-  const sig = s ? JSON.stringify([s.ensemble_version, s.tau, s.estimator, s.num_scored, s.pool_id, state.taskFilter, state.sort]) + s.candidates.length : "";
+  const sig = s ? JSON.stringify([s.ensemble_version, s.tau, s.estimator, s.num_scored, s.pool_id, s.pool_created_at, state.taskFilter, state.sort]) + s.candidates.length : "";
   if (sig === state.scoresSig) return;
   state.scoresSig = sig;
   const taskTable = $("#task-table");
@@ -200,10 +200,11 @@ function renderScores() {
   });
   $("#candidate-count").textContent = `(${rows.length}${state.taskFilter ? ` of task ${state.taskFilter}` : ""})`;
   const pool = encodeURIComponent(s.pool_id);
+  const v = encodeURIComponent(s.pool_created_at || "");
   candTable.tBodies[0].innerHTML = rows.map((c) => `
     <tr><td>${esc(c.candidate_id)}</td><td>${esc(c.task_id)}</td><td>${esc(c.init_state_id)}</td>
       <td class="num">${fmt(c.score)}</td>
-      <td><img class="mini" loading="lazy" alt="" src="/v1/dashboard/pools/${pool}/candidates/${encodeURIComponent(c.candidate_id)}/image.png" onerror="this.style.visibility='hidden'"></td></tr>`).join("");
+      <td><img class="mini" loading="lazy" alt="" src="/v1/dashboard/pools/${pool}/candidates/${encodeURIComponent(c.candidate_id)}/image.png?v=${v}" onerror="this.style.visibility='hidden'"></td></tr>`).join("");
   for (const th of candTable.tHead.querySelectorAll("th[data-key]")) {
     th.classList.toggle("sort-asc", th.dataset.key === key && dir === 1);
     th.classList.toggle("sort-desc", th.dataset.key === key && dir === -1);
@@ -227,7 +228,7 @@ async function refreshQueries() {
       <td><img class="thumb" alt="agentview of ${esc(q.candidate_id)}" src="/v1/dashboard/queries/${encodeURIComponent(q.query_id)}/image.png" onerror="this.replaceWith(Object.assign(document.createElement('span'),{className:'muted',textContent:'no image'}))"></td>
       <td>${esc(q.task_id)}</td><td>${esc(q.instruction)}</td><td>${esc(q.init_state_id) || '<span class="muted">—</span>'}</td>
       <td>${esc(q.candidate_id)}</td><td class="num">${fmt(q.score)}</td>
-      <td><div class="record"><input class="episode-ref" placeholder="episode ref (optional)">
+      <td><div class="record"><input class="episode-ref" placeholder="episode ref" title="optional: where the demonstration was saved">
         <button class="primary mark" type="button">Mark recorded</button><span class="err"></span></div></td>
     </tr>`).join("");
   $("#recorded-count").textContent = `(${r.length})`;
@@ -311,10 +312,11 @@ function traceSvg(ep, th) {
     const d = ep.decisions[i];
     return `<circle class="trace-dot${d.alarm ? " alarm" : ""}" cx="${x(i).toFixed(1)}" cy="${y(v).toFixed(1)}" r="${d.alarm ? 4.5 : 2.5}"><title>step ${d.step}: ${fmt(v)}${d.alarm ? " — ALARM" : ""}</title></circle>`;
   }).join("");
-  const thr = offScale
+  const ty = th && !offScale ? y(th.threshold).toFixed(1) : 0;
+  const thrLine = th && !offScale ? `<line class="threshold-line" x1="${L}" x2="${W - R}" y1="${ty}" y2="${ty}"></line>` : "";
+  const thrLabel = !th ? "" : offScale
     ? `<text class="threshold-label" x="${W - R}" y="${T + 8}" text-anchor="end">threshold ${fmt(th.threshold, 3)} ↑ (off scale)</text>`
-    : th ? `<line class="threshold-line" x1="${L}" x2="${W - R}" y1="${y(th.threshold).toFixed(1)}" y2="${y(th.threshold).toFixed(1)}"></line>
-     <text class="threshold-label" x="${W - R}" y="${(y(th.threshold) - 4).toFixed(1)}" text-anchor="end">threshold ${fmt(th.threshold, 3)}</text>` : "";
+    : `<text class="threshold-label" x="${W - R}" y="${(ty - 4).toFixed(1)}" text-anchor="end">threshold ${fmt(th.threshold, 3)}</text>`;
   const first = ep.decisions.length ? ep.decisions[0].step : 0;
   const last = ep.decisions.length ? ep.decisions[n - 1].step : 0;
   return `<svg viewBox="0 0 ${W} ${H}" preserveAspectRatio="none" data-points="${n}" role="img" aria-label="score trace of ${esc(ep.episode_id)}">
@@ -323,7 +325,7 @@ function traceSvg(ep, th) {
     <text class="axis-label" x="${L - 6}" y="${H - B}" text-anchor="end">0</text>
     <text class="axis-label" x="${L}" y="${H - 6}">step ${first}</text>
     <text class="axis-label" x="${W - R}" y="${H - 6}" text-anchor="end">step ${last}</text>
-    ${thr}<polyline class="trace-line" points="${pts}"></polyline>${dots}</svg>`;
+    ${thrLine}<polyline class="trace-line" points="${pts}"></polyline>${dots}${thrLabel}</svg>`;
 }
 
 function renderEpisodes() {
@@ -349,7 +351,7 @@ function renderEpisodes() {
 // ---- round history ----------------------------------------------------------------------
 
 function lineChart(svg, series, { ymin = 0, ymax = null, xs = [], asPct = false }) {
-  const W = 560, H = 240, L = 50, R = 110, T = 12, B = 28;
+  const W = 560, H = 240, L = 50, R = 110, T = 12, B = 40;
   const all = series.flatMap((s) => s.points.map((p) => p[1]));
   const top = ymax !== null ? ymax : Math.max(1e-9, ...all) * 1.1;
   const x0 = Math.min(...xs), x1 = Math.max(...xs);
@@ -358,8 +360,8 @@ function lineChart(svg, series, { ymin = 0, ymax = null, xs = [], asPct = false 
   const lab = (v) => (asPct ? `${Math.round(100 * v)}%` : fmt(v, 2));
   let out = `<line class="axis" x1="${L}" x2="${L}" y1="${T}" y2="${H - B}"></line><line class="axis" x1="${L}" x2="${W - R}" y1="${H - B}" y2="${H - B}"></line>`;
   for (const v of [ymin, (ymin + top) / 2, top]) out += `<text class="axis-label" x="${L - 6}" y="${(y(v) + 4).toFixed(1)}" text-anchor="end">${lab(v)}</text>`;
-  for (const v of xs) out += `<text class="axis-label" x="${x(v).toFixed(1)}" y="${H - 10}" text-anchor="middle">${v}</text>`;
-  out += `<text class="axis-label" x="${(W - R + L) / 2}" y="${H}" text-anchor="middle">round</text>`;
+  for (const v of xs) out += `<text class="axis-label" x="${x(v).toFixed(1)}" y="${H - B + 16}" text-anchor="middle">${v}</text>`;
+  out += `<text class="axis-label" x="${(W - R + L) / 2}" y="${H - 4}" text-anchor="middle">round</text>`;
   series.forEach((s, i) => {
     const pts = s.points.map(([a, b]) => `${x(a).toFixed(1)},${y(b).toFixed(1)}`).join(" ");
     out += `<polyline fill="none" stroke="${s.color}" stroke-width="${s.bold ? 3.5 : 1.8}" points="${pts}"></polyline>`;
