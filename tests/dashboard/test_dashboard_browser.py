@@ -161,6 +161,8 @@ def page(service):
             viewport={"width": 1360, "height": 900},
         )
         pg = ctx.new_page()
+        pg.js_errors = []  # uncaught exceptions in the page, checked by the last test
+        pg.on("pageerror", lambda exc: pg.js_errors.append(str(exc)))
         pg.set_default_timeout(WAIT_MS)
         pg.goto(f"{service.url}/dashboard")
         yield pg
@@ -170,7 +172,8 @@ def page(service):
 
 def _act(http: httpx.Client, rng, episode_id: str, task: str, step: int) -> dict:
     obs = _obs(rng, task, episode_id=episode_id, task_id=task, step=step)
-    req = pb.ActRequest(observation=codec.observation_to_pb(obs))
+    options = pb.SamplingOptions(seed=step, has_seed=True)  # reproducible scores
+    req = pb.ActRequest(observation=codec.observation_to_pb(obs), options=options)
     r = http.post("/v1/act", json=codec.to_json_dict(req))
     assert r.status_code == 200, r.text
     return r.json()
@@ -371,3 +374,7 @@ def test_reconnects_after_the_service_restarts(page, service, http, shots):
     expect(page.locator('.episode[data-episode-id="ep-after-restart"] svg')).to_have_attribute(
         "data-points", "1"
     )
+
+
+def test_no_uncaught_script_errors(page):
+    assert page.js_errors == []

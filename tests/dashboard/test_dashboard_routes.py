@@ -169,12 +169,15 @@ def test_candidate_and_query_images_round_trip_exactly(http):
     r = http.get("/v1/dashboard/pools/p-img/candidates/nobody/image.png")
     assert r.status_code == 404 and r.json()["error"]["field"] == "candidate_id"
     # re-registering the pool replaces its images (the cache is per registration)
+    stamp = http.get("/v1/dashboard/pools/p-img/scores").json()["pool_created_at"]
     req2, obs2 = _pool("p-img", per_task=2)
     obs2["mug-1"].images["agentview"][:] = 7
     req2.candidates[-1].observation.CopyFrom(codec.observation_to_pb(obs2["mug-1"]))
     http.post("/v1/pools", json=codec.to_json_dict(req2), headers=AUTH)
     r = http.get("/v1/dashboard/pools/p-img/candidates/mug-1/image.png")
     assert (_decode_png(r.content) == 7).all()
+    assert http.get("/v1/dashboard/pools/p-img/scores").json()["pool_created_at"] != stamp
+    assert "/v1/dashboard/rounds" in http.get("/openapi.json").json()["paths"]
 
 
 def test_encode_png_grey_and_bad_shapes():
