@@ -1,0 +1,1 @@
+"""LIBERO-style tabletop suite built from robosuite's own assets (no downloads)."""
