@@ -228,6 +228,10 @@ def score_batch(
     estimators: any of ESTIMATORS; "vfd" is always computed. num_baseline_samples: C for the
     baselines (default B, and 32 for ACE). contexts: one encoding per member for these
     observations, reused instead of calling ``encode``.
+
+    Spaces: VFD and DECU compare velocities in the members' (normalized) flow space; Action-L2,
+    GU and ACE compare action chunks in env units (``to_env_actions``; ACE integrates them
+    from observation.state[:3]). Padded model dims are sliced off in both.
     """
     m = len(members)
     h, d, dm = _check_members(members, minimum=2)
