@@ -65,6 +65,7 @@ STATIC_FILES = {"app.js": "text/javascript", "style.css": "text/css"}
 MANIFEST_FORMAT = "uqvla.round_manifest/1"
 ROUND_DIR = re.compile(r"^round_(\d+)$")
 THUMB_MAX_SIDE = 256  # larger camera images are strided down before caching
+THUMB_BUDGET_BYTES = 64 * 2**20  # per cached pool: big pools get coarser thumbnails, not more RAM
 POOL_CACHE_SIZE = 2  # pools whose candidate metadata + thumbnails are held in memory
 NO_STORE = {"Cache-Control": "no-store"}
 
@@ -110,9 +111,11 @@ def encode_png(image: np.ndarray) -> bytes:
     )
 
 
-def _thumbnail(image: np.ndarray) -> np.ndarray:
-    stride = max(1, math.ceil(max(image.shape[:2]) / THUMB_MAX_SIDE))
-    return np.ascontiguousarray(image[::stride, ::stride])
+def thumbnail_stride(shape: tuple[int, ...], num_images: int) -> int:
+    """Pixel stride keeping one image <= THUMB_MAX_SIDE and a pool's images in the budget."""
+    stride = max(1, math.ceil(max(shape[:2]) / THUMB_MAX_SIDE))
+    total = num_images * int(np.prod(shape))
+    return max(stride, math.ceil(math.sqrt(total / THUMB_BUDGET_BYTES)))
 
 
 # ---- round manifests --------------------------------------------------------------------
@@ -227,7 +230,9 @@ class PoolCache:
                 return self._views[key]
         candidates, thumbnails = [], {}
         instructions = dict(row.task_instructions)
-        for c in self._s.store.candidates(pool_id):
+        rows = self._s.store.candidates(pool_id)
+        stride = 0  # set from the first image: a pool's candidates share a camera shape
+        for c in rows:
             obs = pb.Observation.FromString(c.observation)
             if obs.instruction:  # as select does: the pool's text first, else the observation's
                 instructions.setdefault(c.task_id, obs.instruction)
@@ -241,7 +246,9 @@ class PoolCache:
             images = obs.images
             name = self._camera if self._camera in images else next(iter(sorted(images)), None)
             if name is not None:
-                thumbnails[c.candidate_id] = _thumbnail(tensor_from_pb(images[name]))
+                image = tensor_from_pb(images[name])
+                stride = stride or thumbnail_stride(image.shape, len(rows))
+                thumbnails[c.candidate_id] = np.ascontiguousarray(image[::stride, ::stride])
         view = PoolView(row.created_at, instructions, candidates, thumbnails)
         with self._lock:
             self._views[key] = view

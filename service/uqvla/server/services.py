@@ -151,10 +151,14 @@ class Services:
         if threshold is not None:
             from uqvla.metrics import windowed_scores  # contract 7
 
-            history = [
-                d.scores.get(threshold.estimator, d.vfd)
-                for d in self.store.decisions(obs_msg.episode_id)
-            ]
+            # the window ending at this decision needs only the previous window - 1 scores
+            history = (
+                self.store.recent_scores(
+                    obs_msg.episode_id, threshold.estimator, threshold.window - 1
+                )
+                if threshold.window > 1
+                else []
+            )
             history.append(scores[threshold.estimator])
             windowed = float(
                 windowed_scores(np.asarray(history, dtype=np.float64), threshold.window)[-1]

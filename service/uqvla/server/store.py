@@ -395,6 +395,14 @@ class Store:
         )
         return [DecisionRow(r[0], r[1], json.loads(r[2]), bool(r[3]), r[4]) for r in rows]
 
+    def recent_scores(self, episode_id: str, estimator: str, count: int) -> list[float]:
+        """The last ``count`` decisions' scores for ``estimator``, oldest first (alarm windows)."""
+        rows = self._all(
+            "SELECT vfd, scores FROM decisions WHERE episode_id = ? ORDER BY id DESC LIMIT ?",
+            (episode_id, count),
+        )
+        return [json.loads(sc).get(estimator, vfd) for vfd, sc in reversed(rows)]
+
     def add_decision(
         self,
         episode_id: str,
