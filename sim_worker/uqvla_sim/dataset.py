@@ -168,7 +168,9 @@ class DemonstrationWriter:
             if not demo.demo_id:
                 demo.demo_id = uuid.uuid4().hex
         self.root.parent.mkdir(parents=True, exist_ok=True)
-        with self._locked():
+        from lerobot.utils.utils import SuppressProgressBars  # datasets' "Map" bars per append
+
+        with self._locked(), SuppressProgressBars():
             self._remove_stale_staging()
             current = self._current_version()
             existing = _published_demo_ids(self.root) if current is not None else {}
