@@ -19,6 +19,7 @@ from uqvla.server.dashboard_routes import (
     encode_png,
     parse_manifest,
     read_rounds,
+    thumbnail_stride,
 )
 from uqvla.server.errors import InvalidArgument
 from uqvla.server.launch import ServerHandle, serve_in_thread
@@ -190,6 +191,13 @@ def test_encode_png_grey_and_bad_shapes():
         encode_png(grey.astype(np.float32))
     with pytest.raises(InvalidArgument, match="HxW"):
         encode_png(np.zeros((2, 2, 4), np.uint8))
+
+
+def test_thumbnail_stride_bounds_side_and_pool_memory():
+    assert thumbnail_stride((128, 128, 3), 300) == 1  # hundreds of default-size images: exact
+    assert thumbnail_stride((512, 300, 3), 1) == 2  # one side over 256
+    stride = thumbnail_stride((128, 128, 3), 10_000)  # 491 MB raw -> strided under 64 MiB
+    assert stride == 3 and 10_000 * (128 // stride + 1) ** 2 * 3 <= 64 * 2**20
 
 
 def _write(runs: Path, number: int, data) -> None:
