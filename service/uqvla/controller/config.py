@@ -1,0 +1,203 @@
+"""The experiment configuration: one YAML/JSON file, validated once into frozen pydantic models.
+
+Everything a run needs is named here (METHOD.md §4-§6): suite and tasks, acquisition arms
+(strategy, estimator, tau), R, n_e, lambda, training sizes, evaluation rollouts, seeds, the
+service address ("embedded" starts one in-process) and the executor. Bad input fails here with
+pydantic's message naming the field (e.g. ``rounds``, ``arms.1.strategy``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+STRATEGIES = ("save", "save_uniform", "random", "diversity")
+ESTIMATORS = ("vfd", "gu", "action_l2", "ace", "decu")
+EXPERIMENTS = ("active", "calibration", "failure")
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class ArmConfig(_Frozen):
+    """One acquisition method compared in the run (e.g. SAVE with VFD at tau = 2.5)."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9._-]+$")
+    strategy: Literal["save", "save_uniform", "random", "diversity"] = "save"
+    estimator: Literal["vfd", "gu", "action_l2", "ace", "decu"] = "vfd"
+    tau: float = Field(1.0, ge=0.0)
+    members: int | None = Field(
+        None, ge=2, le=8, description="ensemble size M (sweep); None = top-level"
+    )
+
+
+class PolicyConfig(_Frozen):
+    """Sizes of the default policy (uqvla.policies.default.DefaultPolicyConfig fields)."""
+
+    chunk_len: int = Field(16, ge=1)
+    cameras: tuple[str, ...] = ()  # () = low-dim policy (state + object features + language)
+    image_size: int = Field(64, ge=8)
+    use_features: bool = True
+    context_dim: int = Field(64, ge=1)
+    cnn_channels: tuple[int, ...] = (16, 32, 64)
+    hidden_dim: int = Field(128, ge=1)
+    num_blocks: int = Field(2, ge=1)
+
+
+class TrainingConfig(_Frozen):
+    pretrain_steps: int = Field(4000, ge=1)
+    finetune_steps: int = Field(4000, ge=1)
+    batch_size: int = Field(32, ge=1)
+    lr: float = Field(3e-4, gt=0)
+    warmup_steps: int = Field(200, ge=0)
+    lam: float = Field(0.5, ge=0.0, le=1.0, description="P(sample from D_pre), eq. 14")
+    threads: int = Field(1, ge=1)
+
+
+class EvalConfig(_Frozen):
+    rollouts_per_task: int = Field(30, ge=1)
+    max_steps: int | None = Field(None, ge=1, description="None = each task's max_steps")
+    execute_steps: int = Field(10, ge=0)
+    paraphrase: int | None = Field(
+        None, ge=0, description="language variation: instruction variant index (0 = canonical)"
+    )
+
+
+class FailureConfig(_Frozen):
+    arm: str | None = None  # whose final ensemble is rolled out; None = the first arm
+    calibration_rollouts_per_task: int = Field(10, ge=1)
+    test_rollouts_per_task: int = Field(30, ge=1)
+    estimators: tuple[str, ...] = ("vfd", "gu", "action_l2", "ace", "decu")
+    quantiles: tuple[float, ...] = tuple(round(0.90 + 0.01 * i, 2) for i in range(10))
+    window: int = Field(1, ge=1)
+
+
+class ServiceConfig(_Frozen):
+    address: str = "embedded"  # or grpc://host:port / http://host:port of a running service
+    token: str | None = None
+    num_samples: int = Field(5, ge=1, description="embedded: B noise samples")
+    num_steps: int = Field(10, ge=1, description="embedded: N_s Euler steps")
+    max_batch: int = Field(16, ge=1)
+
+    @model_validator(mode="after")
+    def _address(self) -> ServiceConfig:
+        if self.address != "embedded" and not self.address.startswith(
+            ("grpc://", "http://", "https://")
+        ):
+            raise ValueError(
+                f"service.address: expected 'embedded', grpc://host:port or http://host:port, "
+                f"got {self.address!r}"
+            )
+        return self
+
+
+class ExecutorConfig(_Frozen):
+    kind: Literal["local", "ray"] = "local"
+    workers: int = Field(2, ge=1)
+    camera_size: int = 64
+    ray_address: str | None = None
+
+
+class ExperimentConfig(_Frozen):
+    name: str = Field(pattern=r"^[A-Za-z0-9._-]+$")
+    experiments: tuple[Literal["active", "calibration", "failure"], ...] = ("active",)
+    suite: str = "tabletop"
+    target_tasks: tuple[str, ...] = Field(min_length=2)
+    pretrain_tasks: tuple[str, ...] = ()
+    pretrain_demos_per_task: int = Field(10, ge=0)
+    pretrain_target_demos_per_task: int = Field(
+        1, ge=0, description="'a few' target demos in D_pre"
+    )
+    pool_size_per_task: int = Field(10, ge=1, description="L candidate initial states per task")
+    arms: tuple[ArmConfig, ...] = Field(min_length=1)
+    rounds: int = Field(15, ge=1, description="R")
+    queries_per_round: int = Field(5, ge=1, description="n_e")
+    exclude_previous: bool = False
+    members: int = Field(2, ge=2, le=8, description="M")
+    seeds: tuple[int, ...] = Field((0,), min_length=1)
+    calibration_estimators: tuple[str, ...] = ESTIMATORS
+    policy: PolicyConfig = PolicyConfig()
+    training: TrainingConfig = TrainingConfig()
+    evaluation: EvalConfig = EvalConfig()
+    failure: FailureConfig = FailureConfig()
+    service: ServiceConfig = ServiceConfig()
+    executor: ExecutorConfig = ExecutorConfig()
+    expert_attempts: int = Field(3, ge=1)
+
+    @model_validator(mode="after")
+    def _check(self) -> ExperimentConfig:
+        names = [a.name for a in self.arms]
+        if len(set(names)) != len(names):
+            raise ValueError(f"arms: duplicate arm names {names}")
+        for est in (*self.calibration_estimators, *self.failure.estimators):
+            if est not in ESTIMATORS:
+                raise ValueError(f"estimator {est!r} not one of {ESTIMATORS}")
+        if self.failure.arm is not None and self.failure.arm not in names:
+            raise ValueError(f"failure.arm: {self.failure.arm!r} is not an arm ({names})")
+        if len(set(self.target_tasks)) != len(self.target_tasks):
+            raise ValueError("target_tasks: duplicates")
+        overlap = set(self.target_tasks) & set(self.pretrain_tasks)
+        if overlap:
+            raise ValueError(f"pretrain_tasks: overlap with target_tasks {sorted(overlap)}")
+        return self
+
+    # ---- init-state id ranges (disjoint per use, all inside each task's stored pool) -----
+
+    def init_ranges(self, num_init_states: int) -> dict[str, range]:
+        """Init-state ids per use. Pool, evaluation, D_pre target demos and failure-calibration
+        rollouts never share a state; failure *test* rollouts of the final policy start at the
+        evaluation states (the paper rolls out the final policy on its evaluation states)."""
+        sizes = {
+            "pool": self.pool_size_per_task,
+            "eval": self.evaluation.rollouts_per_task,
+            "pretrain": self.pretrain_target_demos_per_task,
+        }
+        fd = "failure" in self.experiments
+        if fd:
+            sizes["eval"] = max(sizes["eval"], self.failure.test_rollouts_per_task)
+            sizes["failure_calibration"] = self.failure.calibration_rollouts_per_task
+        out, start = {}, 0
+        for key, n in sizes.items():
+            out[key] = range(start, start + n)
+            start += n
+        if start > num_init_states:
+            raise ValueError(
+                f"pool_size_per_task + evaluation/failure rollouts + pretrain target demos = "
+                f"{start} init states per task, but the tasks store only {num_init_states}"
+            )
+        ev = out["eval"]
+        out["eval"] = range(ev.start, ev.start + self.evaluation.rollouts_per_task)
+        if fd:
+            out["failure_test"] = range(ev.start, ev.start + self.failure.test_rollouts_per_task)
+        return out
+
+    def arm(self, name: str) -> ArmConfig:
+        return next(a for a in self.arms if a.name == name)
+
+    def members_of(self, arm: ArmConfig) -> int:
+        return arm.members or self.members
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Parse and validate a config file (.yaml / .yml / .json)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config: no such file {path}")
+    text = path.read_text()
+    if path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        data = yaml.safe_load(text)
+    else:
+        data = json.loads(text)
+    if not isinstance(data, dict):
+        raise ValueError(f"config {path}: expected a mapping at the top level")
+    return ExperimentConfig.model_validate(data)
+
+
+def config_to_json(config: ExperimentConfig) -> str:
+    return json.dumps(config.model_dump(mode="json"), indent=2, sort_keys=True) + "\n"

@@ -1,0 +1,129 @@
+"""One experiment folder: pool, pretraining, every arm x seed run, the failure rollouts, reports.
+
+<root>/config.json                       the validated config (a rerun must match it)
+<root>/pool/<candidate>.npz              candidate observations, rendered once
+<root>/pretrain/d_pre, ensembles/...     D_pre and Pi_0 per (seed, M), shared by the arms
+<root>/runs/<arm>-seed<s>/round_XXX/manifest.json, d_new/, ensembles/round_XXX/
+<root>/failure/<arm>-seed<s>.json        final-policy rollouts with per-decision scores
+<root>/report.md, report.json, plots/*.png
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from uqvla.controller.atomic import read_json, write_json, write_text
+from uqvla.controller.config import ExperimentConfig, config_to_json
+from uqvla.controller.reports import write_reports
+from uqvla.controller.rounds import pretrain_stage, run_arm, run_name
+from uqvla.controller.service_link import ServiceLink
+from uqvla.controller.stages import Context, num_init_states, raise_failures, rollout_jobs
+from uqvla.controller.workers import Workers
+
+log = logging.getLogger("uqvla.controller")
+
+
+def _check_config(root: Path, config: ExperimentConfig) -> None:
+    """A rerun continues the folder only with the same config (else results would mix)."""
+    path = root / "config.json"
+    text = config_to_json(config)
+    if path.is_file():
+        if path.read_text() != text:
+            raise ValueError(
+                f"config: {root} was started with a different config ({path}); "
+                "use a new --out folder or the original config"
+            )
+    else:
+        write_text(path, text)
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    root: str | Path,
+    *,
+    wait_for_operator: bool = False,
+    operator_poll_s: float = 5.0,
+    operator_timeout_s: float | None = None,
+) -> Path:
+    """Run (or resume) every stage the config asks for; returns the report path."""
+    root = Path(root).absolute()
+    root.mkdir(parents=True, exist_ok=True)
+    _check_config(root, config)
+    config.init_ranges(num_init_states(config))  # fail early if the init-state budget is short
+    ctx = Context(
+        config,
+        root,
+        ServiceLink(config.service, root / "service.sqlite"),
+        Workers(config.executor),
+        wait_for_operator=wait_for_operator,
+        operator_poll_s=operator_poll_s,
+        operator_timeout_s=operator_timeout_s,
+    )
+    start = time.perf_counter()
+    try:
+        for seed in config.seeds:
+            pretrained = {}
+            for arm in config.arms:
+                m = config.members_of(arm)
+                if m not in pretrained:
+                    pretrained[m] = pretrain_stage(ctx, seed, m)
+                run_arm(ctx, arm, seed, pretrained[m])
+            if "failure" in config.experiments:
+                failure_rollouts(ctx, seed)
+        report = write_reports(root)
+        state = read_json(root / "status.json", {})
+        state.update(
+            {
+                "finished": True,
+                "last_wall_s": time.perf_counter() - start,
+                "service": ctx.link.http_url,
+            }
+        )
+        write_json(root / "status.json", state)
+        print(f"report: {report}")
+        print(f"service: {ctx.link.http_url}")
+        return report
+    finally:
+        ctx.workers.close()
+        ctx.link.close()
+
+
+def failure_rollouts(ctx: Context, seed: int) -> Path:
+    """Calibration + test rollouts of the final policy, every estimator scored per decision."""
+    cfg = ctx.config
+    arm = cfg.arm(cfg.failure.arm) if cfg.failure.arm else cfg.arms[0]
+    run = run_name(arm, seed)
+    out = ctx.root / "failure" / f"{run}.json"
+    if out.is_file():
+        return out
+    ens_dir = ctx.root / "runs" / run / "ensembles" / f"round_{cfg.rounds:03d}"
+    version = f"{run}-r{cfg.rounds:03d}"
+    ctx.link.serve(ens_dir, version)
+    ranges = cfg.init_ranges(num_init_states(cfg))
+    rollouts = {}
+    for part, mode in (("failure_calibration", "calibrate"), ("failure_test", "evaluate")):
+        jobs = rollout_jobs(
+            ctx, f"fd-{version}", ranges[part], mode=mode, estimators=cfg.failure.estimators
+        )
+        results = ctx.workers.run(jobs, f"failure {part}")
+        raise_failures(results, f"failure {part}")
+        rollouts[part] = [
+            {
+                "task_id": r.task_id,
+                "init_state_id": r.record.init_state_id,
+                "success": bool(r.record.success),
+                "steps": r.record.steps,
+                "scores": {
+                    est: [
+                        float(d.scores.get(est, d.vfd if est == "vfd" else float("nan")))
+                        for d in r.record.decisions
+                    ]
+                    for est in cfg.failure.estimators
+                },
+            }
+            for r in results.values()
+        ]
+    write_json(out, {"run": run, "ensemble_version": version, **rollouts})
+    return out

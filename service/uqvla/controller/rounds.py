@@ -1,0 +1,348 @@
+"""Algorithm 1: pretrain Pi_0, then per round select -> collect -> fine-tune -> evaluate.
+
+Every stage's result is written into the round's manifest (atomically) as soon as it is
+durable, with the stage name in ``stages_done``; a rerun of the same command reads the
+manifests and continues at the first stage not done. Demonstrations are keyed by query id
+(the LeRobot episode's ``query_id`` column), so a resumed collection skips the ones already
+published and never records one twice; selection, training and rollouts are seeded, so a
+resumed run reaches the same selections as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from uqvla.controller import faults
+from uqvla.controller.atomic import read_json, write_json
+from uqvla.controller.config import ArmConfig
+from uqvla.controller.datasets import ordered_table, published_keys
+from uqvla.controller.pool import Candidate, pool_candidates
+from uqvla.controller.stages import (
+    Context,
+    demo_jobs,
+    ensure_pool,
+    evaluate,
+    num_init_states,
+    raise_failures,
+    render_pool,
+    score_pool,
+)
+from uqvla.controller.training import finetune, policy_config, pretrain
+from uqvla.controller.workers import stable_seed
+from uqvla_sim.runner import safe_id
+
+log = logging.getLogger("uqvla.controller")
+
+STAGES = ("select", "collect", "train", "evaluate")
+SCHEMA = 1
+
+
+def run_name(arm: ArmConfig, seed: int) -> str:
+    return f"{arm.name}-seed{seed}"
+
+
+def manifest_path(root: Path, run: str, r: int) -> Path:
+    return root / "runs" / run / f"round_{r:03d}" / "manifest.json"
+
+
+def candidates(ctx: Context) -> list[Candidate]:
+    ranges = ctx.config.init_ranges(num_init_states(ctx.config))
+    return pool_candidates(list(ctx.config.target_tasks), ranges["pool"])
+
+
+def _uncertainty_fields(scored: dict) -> dict:
+    ts = scored["task_scores"]
+    return {"per_task_mean_uncertainty": ts.get("vfd", {}), "uncertainty": ts}
+
+
+def _score_estimators(ctx: Context, arm: ArmConfig | None = None) -> list[str]:
+    ests = ["vfd"]
+    if arm is not None and arm.estimator not in ests:
+        ests.append(arm.estimator)
+    if "calibration" in ctx.config.experiments:
+        ests += [e for e in ctx.config.calibration_estimators if e not in ests]
+    return ests
+
+
+# ---- pretraining (shared by every arm of a seed) --------------------------------------------
+
+
+@dataclass
+class Pretrained:
+    ensemble_dir: Path
+    version: str
+    d_pre: Path
+    demo_ids: list[str]
+    round0: dict  # evaluation + pool uncertainty of Pi_0
+
+
+def pretrain_stage(ctx: Context, seed: int, members: int) -> Pretrained:
+    cfg = ctx.config
+    base = ctx.root / "pretrain"
+    d_pre = base / "d_pre"
+    ranges = cfg.init_ranges(num_init_states(cfg))
+    specs = [
+        (safe_id(f"pre-{t}-{i}"), t, i, stable_seed("pre", t, i), -1, "")
+        for t in cfg.pretrain_tasks
+        for i in range(cfg.pretrain_demos_per_task)
+    ] + [
+        (safe_id(f"pre-{t}-{i}"), t, i, stable_seed("pre", t, i), -1, "")
+        for t in cfg.target_tasks
+        for i in ranges["pretrain"]
+    ]
+    have = published_keys(d_pre, "demo_id")
+    jobs = demo_jobs(ctx, [s for s in specs if s[0] not in have], d_pre)
+    if jobs:
+        results = ctx.workers.run(jobs, "D_pre demos")
+        raise_failures(results, "D_pre demos", allow=("EXPERT_FAILED",))
+    have = published_keys(d_pre, "demo_id")
+    demo_ids = [s[0] for s in specs if s[0] in have]
+    if not demo_ids:
+        raise RuntimeError("D_pre: no demonstration succeeded")
+    tag = f"pre-s{seed}-m{members}"
+    ens_dir = base / "ensembles" / tag
+    state_path = base / f"{tag}.json"
+    state = read_json(state_path, {})
+    if "training" not in state:
+        pre, _ = ordered_table(d_pre, demo_ids, policy_config(cfg), column="demo_id")
+        state["training"] = pretrain(cfg, pre, ens_dir, tag, seed, members)
+        state["demo_ids"] = demo_ids
+        write_json(state_path, state)
+    if "round0" not in state:
+        cands = candidates(ctx)
+        ev = evaluate(ctx, ens_dir, tag, tag)
+        render_pool(ctx, cands)
+        state["round0"] = {
+            "evaluation": ev,
+            **_uncertainty_fields(score_pool(ctx, cands, _score_estimators(ctx))),
+        }
+        write_json(state_path, state)
+    return Pretrained(ens_dir, tag, d_pre, state["demo_ids"], state["round0"])
+
+
+# ---- one arm x seed: the rounds --------------------------------------------------------------
+
+
+def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[dict]:
+    cfg = ctx.config
+    run = run_name(arm, seed)
+    run_dir = ctx.root / "runs" / run
+    d_new = run_dir / "d_new"
+    cands = candidates(ctx)
+    m0_path = manifest_path(ctx.root, run, 0)
+    if not m0_path.is_file():
+        r0 = pre.round0
+        write_json(
+            m0_path,
+            _base_manifest(cfg.name, run, arm, seed, 0)
+            | {
+                "stages_done": list(STAGES),
+                "stage": "done",
+                "evaluation": r0["evaluation"],
+                "per_task_success": r0["evaluation"]["per_task_success"],
+                "macro_success": r0["evaluation"]["macro_success"],
+                "per_task_mean_uncertainty": r0["per_task_mean_uncertainty"],
+                "uncertainty": r0["uncertainty"],
+                "versions": {"ensemble": pre.version},
+            },
+        )
+    manifests = [read_json(m0_path)]
+    pre_table = None
+    prev_dir, prev_version = pre.ensemble_dir, pre.version
+    for r in range(1, cfg.rounds + 1):
+        path = manifest_path(ctx.root, run, r)
+        m = read_json(path) or _base_manifest(cfg.name, run, arm, seed, r)
+        done = set(m["stages_done"])
+        ens_dir = run_dir / "ensembles" / f"round_{r:03d}"
+        version = f"{run}-r{r:03d}"
+
+        def save(stage: str, m=m, path=path, done=done, r=r) -> None:
+            faults.checkpoint(f"{stage}-unsaved", run, r)  # work done, marker not yet written
+            done.add(stage)
+            m["stages_done"] = [s for s in STAGES if s in done]
+            m["stage"] = "done" if len(done) == len(STAGES) else stage
+            write_json(path, m)
+            faults.checkpoint(stage, run, r)
+
+        if "select" not in done:
+            t0 = time.perf_counter()
+            ctx.link.serve(prev_dir, prev_version)
+            render_pool(ctx, cands)
+            ensure_pool(ctx, cands)
+            previous = [
+                q["candidate_id"] for mm in manifests[1:] for q in mm["selection"]["queries"]
+            ]
+            sel = ctx.link.client.select_queries(
+                ctx.pool_id,
+                cfg.queries_per_round,
+                tau=arm.tau,
+                seed=stable_seed("select", seed, r) % (2**31),
+                strategy=arm.strategy,
+                estimator=arm.estimator,
+                exclude_candidate_ids=sorted(set(previous)) if cfg.exclude_previous else (),
+                commit=True,
+            )
+            m["selection"] = {
+                "batch_id": sel.get("batch_id", ""),
+                "ensemble_version": sel.get("ensemble_version", ""),
+                "strategy": arm.strategy,
+                "estimator": arm.estimator,
+                "tau": arm.tau,
+                "queries": [
+                    {
+                        "query_id": q["query_id"],
+                        "candidate_id": q["candidate_id"],
+                        "task_id": q["task_id"],
+                        "init_state_id": int(q["init_state_id"]),
+                        "score": float(q.get("score", 0.0)),
+                        "instruction": q.get("instruction", ""),
+                    }
+                    for q in sel.get("queries", [])
+                ],
+                "task_scores": dict(sel.get("task_scores", {})),
+                "task_weights": dict(sel.get("task_weights", {})),
+            }
+            m["versions"]["selected_with"] = prev_version
+            m["timings"]["select_s"] = time.perf_counter() - t0
+            save("select")
+
+        if "collect" not in done:
+            t0 = time.perf_counter()
+            m["collection"] = _collect(ctx, m, d_new, run, r, seed)
+            m["timings"]["collect_s"] = time.perf_counter() - t0
+            save("collect")
+
+        if "train" not in done:
+            if pre_table is None:
+                pre_table, _ = ordered_table(
+                    pre.d_pre, pre.demo_ids, policy_config(cfg), column="demo_id"
+                )
+            keys = [
+                q["query_id"]
+                for mm in [*manifests[1:], m]
+                for q in mm["selection"]["queries"]
+                if q["query_id"] in set(mm["collection"]["collected"])
+            ]
+            new_table, found = ordered_table(d_new, keys, policy_config(cfg))
+            if len(found) != len(keys):
+                raise RuntimeError(
+                    f"D_new {d_new}: demonstrations {sorted(set(keys) - set(found))} vanished"
+                )
+            m["training"] = finetune(
+                cfg,
+                prev_dir,
+                pre_table,
+                new_table,
+                ens_dir,
+                version,
+                stable_seed("train", seed, r) % (2**31),
+            ) | {"query_ids": keys}
+            m["versions"]["ensemble"] = version
+            m["timings"]["train_s"] = m["training"]["seconds"]
+            save("train")
+
+        if "evaluate" not in done:
+            t0 = time.perf_counter()
+            ev = evaluate(ctx, ens_dir, version, version)
+            m["evaluation"] = ev
+            m["per_task_success"] = ev["per_task_success"]
+            m["macro_success"] = ev["macro_success"]
+            m.update(_uncertainty_fields(score_pool(ctx, cands, _score_estimators(ctx, arm))))
+            m["timings"]["evaluate_s"] = time.perf_counter() - t0
+            save("evaluate")
+            _log_round(run, r, cfg.rounds, m)
+
+        manifests.append(m)
+        prev_dir, prev_version = ens_dir, version
+    return manifests
+
+
+def _base_manifest(experiment: str, run: str, arm: ArmConfig, seed: int, r: int) -> dict:
+    return {
+        "schema": SCHEMA,
+        "experiment": experiment,
+        "run": run,
+        "arm": arm.model_dump(mode="json"),
+        "seed": seed,
+        "round": r,
+        "stage": "",
+        "stages_done": [],
+        "timings": {},
+        "versions": {},
+    }
+
+
+def _collect(ctx: Context, m: dict, d_new: Path, run: str, r: int, seed: int) -> dict:
+    """Demonstrations from exactly the selected initial states, keyed by query id."""
+    queries = m["selection"]["queries"]
+    have = published_keys(d_new)
+    todo = [q for q in queries if q["query_id"] not in have]
+    if ctx.wait_for_operator:
+        wait_for_operator(queries, d_new, ctx.operator_poll_s, ctx.operator_timeout_s)
+    elif todo:
+        specs = [
+            (
+                q["query_id"],
+                q["task_id"],
+                q["init_state_id"],
+                stable_seed("demo", seed, r, i),
+                i,
+                q["query_id"],
+            )
+            for i, q in enumerate(queries)
+            if q["query_id"] not in have
+        ]
+        jobs = demo_jobs(ctx, specs, d_new, service=ctx.link.address)
+        # The resume test's "collect-partial" point needs one demo published, the rest not.
+        first = 1 if faults.armed("collect-partial", run, r) else len(jobs)
+        for part in (jobs[:first], jobs[first:]):
+            results = ctx.workers.run(part, f"{run} r{r} demos")
+            raise_failures(results, f"{run} round {r} demos", allow=("EXPERT_FAILED",))
+            faults.checkpoint("collect-partial", run, r)
+    have = published_keys(d_new)
+    collected = [q["query_id"] for q in queries if q["query_id"] in have]
+    return {
+        "collected": collected,
+        "missing": [q["query_id"] for q in queries if q["query_id"] not in have],
+        "dataset": str(d_new),
+    }
+
+
+def wait_for_operator(
+    queries: list[dict], d_new: Path, poll_s: float = 5.0, timeout_s: float | None = None
+) -> None:
+    """Operator mode: print the queries, then poll D_new until every one has an episode."""
+    print(f"\nwaiting for the operator: record {len(queries)} demonstrations into {d_new}")
+    print("(LeRobotDataset episodes carrying the query id; e.g. uqvla-sim collect --from-queries)")
+    for q in queries:
+        print(
+            f"  query {q['query_id']}  {q['task_id']}  init state {q['init_state_id']}  '{q['instruction']}'"
+        )
+    start = time.monotonic()
+    while True:
+        have = published_keys(d_new)
+        left = [q for q in queries if q["query_id"] not in have]
+        if not left:
+            return
+        if timeout_s is not None and time.monotonic() - start > timeout_s:
+            raise TimeoutError(
+                f"operator: {len(left)} queries still unrecorded after {timeout_s} s"
+            )
+        time.sleep(poll_s)
+
+
+def _log_round(run: str, r: int, rounds: int, m: dict) -> None:
+    picks = Counter(q["task_id"].split("/")[-1] for q in m["selection"]["queries"])
+    sr = " ".join(f"{t.split('/')[-1]}={v:.2f}" for t, v in m["per_task_success"].items())
+    msg = (
+        f"[{run}] round {r}/{rounds}: selected {dict(picks)}, "
+        f"collected {len(m['collection']['collected'])}/{len(m['selection']['queries'])}, "
+        f"trained {m['training'].get('steps', 0)} steps in {m['training']['seconds']:.0f}s, "
+        f"macro SR {m['macro_success']:.3f} ({sr})"
+    )
+    log.info(msg)
+    print(msg, flush=True)

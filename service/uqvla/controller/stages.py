@@ -1,0 +1,223 @@
+"""The work of each stage, shared by pretraining and the rounds: demos, rollouts, scoring."""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from uqvla.controller.config import ExperimentConfig
+from uqvla.controller.pool import Candidate, candidate_dicts, missing_renders, render_job
+from uqvla.controller.service_link import CALL_TIMEOUT_S, ServiceLink
+from uqvla.controller.workers import Workers, stable_seed
+from uqvla_sim.jobs import EpisodeJob, JobResult
+from uqvla_sim.runner import RunnerConfig, safe_id
+
+SCORE_CHUNK = 64
+
+
+@dataclass
+class Context:
+    """What every stage needs: the config, the experiment folder, the service and workers."""
+
+    config: ExperimentConfig
+    root: Path
+    link: ServiceLink
+    workers: Workers
+    wait_for_operator: bool = False
+    operator_poll_s: float = 5.0
+    operator_timeout_s: float | None = None
+
+    @property
+    def pool_id(self) -> str:
+        return self.config.name
+
+    @property
+    def pool_dir(self) -> Path:
+        return self.root / "pool"
+
+    def instruction(self, task_id: str) -> str | None:
+        """Language variation: the paraphrase named by evaluation.paraphrase (None = the env's)."""
+        k = self.config.evaluation.paraphrase
+        if not k:
+            return None
+        from uqvla_sim.envs import get_task
+
+        variants = get_task(task_id).instructions
+        if k >= len(variants):
+            raise ValueError(
+                f"evaluation.paraphrase: {task_id} has {len(variants)} instruction variants, "
+                f"asked for index {k}"
+            )
+        return variants[k]
+
+
+def raise_failures(results: dict[str, JobResult], what: str, allow: Sequence[str] = ()) -> None:
+    bad = [r for r in results.values() if not r.ok and (r.error or {}).get("code") not in allow]
+    if bad:
+        e = bad[0].error or {}
+        raise RuntimeError(
+            f"{what}: {len(bad)} of {len(results)} jobs failed; first ({bad[0].job_id}): "
+            f"{e.get('code')}: {e.get('message')}"
+        )
+
+
+# ---- pool ---------------------------------------------------------------------------------
+
+
+def render_pool(ctx: Context, cands: list[Candidate]) -> None:
+    todo = missing_renders(cands, ctx.pool_dir)
+    jobs = [
+        render_job(c, ctx.pool_dir, ctx.config.executor.camera_size, ctx.instruction(c.task_id))
+        for c in todo
+    ]
+    raise_failures(ctx.workers.run(jobs, "render pool"), "render pool")
+
+
+def ensure_pool(ctx: Context, cands: list[Candidate]) -> None:
+    """Register the pool on the service unless it already holds exactly these candidates."""
+    client = ctx.link.client
+    try:
+        info = client.get_pool(ctx.pool_id)
+        if int(info.get("num_candidates", 0)) == len(cands):
+            return
+    except Exception as exc:  # noqa: BLE001 - NOT_FOUND is the normal first case
+        if getattr(exc, "code", "") != "NOT_FOUND":
+            raise
+    instructions = {t: ctx.instruction(t) for t in {c.task_id for c in cands}}
+    client.register_pool(
+        ctx.pool_id,
+        candidate_dicts(cands, ctx.pool_dir),
+        {t: i for t, i in instructions.items() if i},
+        timeout=CALL_TIMEOUT_S,
+    )
+
+
+def score_pool(ctx: Context, cands: list[Candidate], estimators: Sequence[str]) -> dict:
+    """Every candidate scored with every estimator (candidate i with seed i); U_k per task."""
+    from uqvla.controller.pool import load_observation
+
+    client = ctx.link.client
+    extra = [e for e in estimators if e != "vfd"]
+    rows: list[dict[str, float]] = []
+    for start in range(0, len(cands), SCORE_CHUNK):
+        part = cands[start : start + SCORE_CHUNK]
+        obs = [load_observation(ctx.pool_dir / f"{c.candidate_id}.npz", c.task_id) for c in part]
+        rows += client.score(obs, seed=start, estimators=extra, timeout=CALL_TIMEOUT_S)
+    per_candidate = {c.candidate_id: row for c, row in zip(cands, rows, strict=True)}
+    by_task: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for c, row in zip(cands, rows, strict=True):
+        for est, val in row.items():
+            by_task[est][c.task_id].append(val)
+    task_means = {
+        est: {t: float(np.mean(v)) for t, v in tasks.items()} for est, tasks in by_task.items()
+    }
+    return {"task_scores": task_means, "candidate_scores": per_candidate}
+
+
+# ---- demonstrations -------------------------------------------------------------------------
+
+
+def demo_jobs(
+    ctx: Context,
+    specs: Sequence[tuple[str, str, int, int, int, str]],
+    root: Path,
+    service: str = "",
+) -> list[EpisodeJob]:
+    """specs: (demo id, task_id, init_state_id, expert_seed, query_index, query_id) per demo.
+
+    With ``service`` set, the worker marks each query recorded on the service after publishing.
+    """
+    cfg = ctx.config
+    return [
+        EpisodeJob(
+            job_id=demo_id,  # also the demo id: a retried job never adds a second episode
+            mode="collect",
+            task_id=task,
+            init_state_id=init,
+            service=service if query_id else "",
+            token=cfg.service.token,
+            camera_size=cfg.executor.camera_size,
+            runner=RunnerConfig(instruction=ctx.instruction(task)),
+            expert_seed=seed,
+            expert_attempts=cfg.expert_attempts,
+            dataset_root=str(root),
+            query_id=query_id,
+            query_index=qi,
+        )
+        for demo_id, task, init, seed, qi, query_id in specs
+    ]
+
+
+# ---- rollouts -------------------------------------------------------------------------------
+
+
+def rollout_jobs(
+    ctx: Context,
+    tag: str,
+    init_ids: range,
+    *,
+    mode: str = "evaluate",
+    estimators: Sequence[str] = (),
+) -> list[EpisodeJob]:
+    cfg = ctx.config
+    ev = cfg.evaluation
+    return [
+        EpisodeJob(
+            job_id=safe_id(f"{mode}-{tag}-{task}-{init}"),
+            mode=mode,
+            task_id=task,
+            init_state_id=init,
+            service=ctx.link.address,
+            token=cfg.service.token,
+            camera_size=cfg.executor.camera_size,
+            runner=RunnerConfig(
+                execute_steps=ev.execute_steps,
+                max_steps=ev.max_steps,
+                # the same rollout seeds for every arm, so arms differ only by their policy
+                seed=stable_seed("rollout", mode, task, init),
+                estimators=tuple(e for e in estimators if e != "vfd"),
+                instruction=ctx.instruction(task),
+            ),
+        )
+        for task in cfg.target_tasks
+        for init in init_ids
+    ]
+
+
+def evaluate(ctx: Context, ensemble_dir: Path, version: str, tag: str) -> dict:
+    """Rollouts of member 1 through the service; per-task and macro success."""
+    cfg = ctx.config
+    start = time.perf_counter()
+    ctx.link.serve(ensemble_dir, version)
+    ranges = cfg.init_ranges(_num_init_states(cfg))
+    results = ctx.workers.run(rollout_jobs(ctx, tag, ranges["eval"]), f"evaluate {tag}")
+    raise_failures(results, f"evaluate {tag}")
+    per_task: dict[str, list[bool]] = defaultdict(list)
+    rollouts = []
+    for r in results.values():
+        per_task[r.task_id].append(bool(r.record.success))
+        rollouts.append(r.record.summary())
+    success = {t: float(np.mean(per_task[t])) for t in cfg.target_tasks}
+    out = {
+        "ensemble_version": version,
+        "per_task_success": success,
+        "macro_success": float(np.mean(list(success.values()))),
+        "rollouts": rollouts,
+        "seconds": time.perf_counter() - start,
+    }
+    return out
+
+
+def _num_init_states(cfg: ExperimentConfig) -> int:
+    from uqvla_sim.envs import get_task
+
+    return min(get_task(t).num_init_states for t in cfg.target_tasks)
+
+
+def num_init_states(cfg: ExperimentConfig) -> int:
+    return _num_init_states(cfg)

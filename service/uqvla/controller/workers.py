@@ -1,0 +1,66 @@
+"""Fan-out of episodes (demonstrations, rollouts, pool renders) to the sim workers' executor.
+
+One executor lives for the whole experiment, so worker processes keep their environments
+(compiling a robosuite model takes seconds) between stages and rounds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+
+from tqdm.auto import tqdm
+
+from uqvla.controller.config import ExecutorConfig
+from uqvla.controller.pool import controller_job
+from uqvla_sim.jobs import EpisodeJob, JobResult
+
+
+def stable_seed(*parts: object) -> int:
+    """A seed from names (stable across processes, unlike hash())."""
+    digest = hashlib.sha256("/".join(map(str, parts)).encode()).digest()
+    return int.from_bytes(digest[:4], "little")
+
+
+class Workers:
+    def __init__(self, config: ExecutorConfig) -> None:
+        self.config = config
+        self._executor = None
+
+    def _ensure(self):
+        if self._executor is None:
+            from uqvla_sim.executor import make_executor
+
+            if self.config.kind == "local":
+                self._executor = make_executor("local", self.config.workers, job_fn=controller_job)
+            else:
+                self._executor = make_executor(
+                    "ray", self.config.workers, address=self.config.ray_address
+                )
+        return self._executor
+
+    def run(self, jobs: Sequence[EpisodeJob], desc: str) -> dict[str, JobResult]:
+        """Run ``jobs`` to one result each, with a progress bar; results keyed by job id."""
+        if not jobs:
+            return {}
+        executor = self._ensure()
+        wanted = [j.job_id for j in jobs]
+        bar = tqdm(total=len(jobs), desc=desc, unit="ep", leave=False, dynamic_ncols=True)
+
+        def on_event(kind: str, job_id: str, data: dict) -> None:
+            if kind == "finished" and job_id in wanted_set:
+                bar.update(1)
+            elif kind == "retry":
+                tqdm.write(f"{desc}: retrying {job_id}: {data.get('reason')}")
+
+        wanted_set = set(wanted)
+        executor.submit_all(jobs)
+        results = executor.gather(on_event)
+        bar.update(len(jobs) - bar.n)  # dead-worker results emit no "finished"
+        bar.close()
+        return {job_id: results[job_id] for job_id in wanted}
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.close()
+            self._executor = None

@@ -1,0 +1,83 @@
+"""Config parsing: the shipped configs load, bad input names its field, init states never overlap."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from pydantic import ValidationError
+
+from uqvla.controller.config import ExperimentConfig, load_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def _minimal(**over) -> dict:
+    base = {
+        "name": "t",
+        "target_tasks": ["a/x", "a/y"],
+        "arms": [{"name": "random", "strategy": "random"}],
+    }
+    return base | over
+
+
+@pytest.mark.parametrize("name", ["smoke", "small", "paper"])
+def test_shipped_configs_validate(name: str) -> None:
+    cfg = load_config(CONFIGS / f"{name}.yaml")
+    assert cfg.name == name
+    ranges = cfg.init_ranges(50)
+    disjoint = [ranges[k] for k in ("pool", "eval", "pretrain", "failure_calibration")]
+    ids = [i for r in disjoint for i in r]
+    assert len(ids) == len(set(ids)), "pool/eval/pretrain/calibration init states overlap"
+    assert set(ranges["failure_test"]) <= set(ranges["eval"]) | set(range(50))
+
+
+def test_paper_config_has_the_paper_hyperparameters() -> None:
+    cfg = load_config(CONFIGS / "paper.yaml")
+    assert (cfg.rounds, cfg.queries_per_round, cfg.evaluation.rollouts_per_task) == (15, 5, 30)
+    assert cfg.training.lam == 0.5 and cfg.training.finetune_steps == 4000
+    assert {a.name: a.tau for a in cfg.arms}["save-vfd"] == 2.5
+
+
+@pytest.mark.parametrize(
+    ("over", "field"),
+    [
+        ({"rounds": 0}, "rounds"),
+        ({"arms": [{"name": "a", "strategy": "greedy"}]}, "arms.0.strategy"),
+        ({"arms": [{"name": "a", "estimator": "entropy"}]}, "arms.0.estimator"),
+        ({"target_tasks": ["a/x"]}, "target_tasks"),
+        ({"training": {"lam": 1.5}}, "training.lam"),
+        ({"service": {"address": "localhost:50051"}}, "service.address"),
+        ({"bogus": 1}, "bogus"),
+    ],
+)
+def test_bad_values_name_the_field(over: dict, field: str) -> None:
+    with pytest.raises(ValidationError) as info:
+        ExperimentConfig.model_validate(_minimal(**over))
+    assert field in str(info.value)
+
+
+def test_duplicate_arms_and_task_overlap_are_refused() -> None:
+    arms = [{"name": "a"}, {"name": "a"}]
+    with pytest.raises(ValidationError, match="duplicate arm"):
+        ExperimentConfig.model_validate(_minimal(arms=arms))
+    with pytest.raises(ValidationError, match="overlap"):
+        ExperimentConfig.model_validate(_minimal(pretrain_tasks=["a/x"]))
+
+
+def test_config_is_frozen_and_init_budget_checked() -> None:
+    cfg = ExperimentConfig.model_validate(_minimal(pool_size_per_task=40))
+    with pytest.raises(ValidationError):
+        cfg.rounds = 3  # type: ignore[misc]
+    with pytest.raises(ValueError, match="init states per task"):
+        cfg.init_ranges(50)  # 40 pool + 30 eval + 1 pretrain > 50
+
+
+def test_json_config_loads(tmp_path: Path) -> None:
+    import json
+
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(_minimal()))
+    assert load_config(path).arms[0].strategy == "random"
+    with pytest.raises(FileNotFoundError, match="config"):
+        load_config(tmp_path / "missing.yaml")
