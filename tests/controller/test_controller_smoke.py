@@ -65,6 +65,14 @@ def test_smoke_experiment_end_to_end(tmp_path: Path) -> None:
             collected += m["collection"]["collected"]
             # training used every demo acquired so far (D_new^(<=r)), in manifest order
             assert m["training"]["query_ids"] == collected
+        # the dashboard reads these manifests without complaint
+        from uqvla.server.dashboard_routes import read_rounds
+
+        dash = read_rounds(root / "runs" / run)
+        assert dash["errors"] == [] and [x["round"] for x in dash["rounds"]] == list(
+            range(cfg.rounds + 1)
+        )
+        assert not list((root / "runs" / run).glob("round_*/manifest.partial.json"))
         # D_new holds exactly the collected demos, once each, from the selected init states
         d_new = root / f"runs/{run}/d_new"
         meta = episode_metadata(d_new)

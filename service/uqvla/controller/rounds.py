@@ -14,7 +14,10 @@ import logging
 import time
 from collections import Counter
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
+
+from tqdm.auto import tqdm
 
 from uqvla.controller import faults
 from uqvla.controller.atomic import read_json, write_json
@@ -39,6 +42,7 @@ log = logging.getLogger("uqvla.controller")
 
 STAGES = ("select", "collect", "train", "evaluate")
 SCHEMA = 1
+MANIFEST_FORMAT = "uqvla.round_manifest/1"
 
 
 def run_name(arm: ArmConfig, seed: int) -> str:
@@ -46,7 +50,13 @@ def run_name(arm: ArmConfig, seed: int) -> str:
 
 
 def manifest_path(root: Path, run: str, r: int) -> Path:
+    """The round's manifest; it exists only once the round is done (the dashboard's rule)."""
     return root / "runs" / run / f"round_{r:03d}" / "manifest.json"
+
+
+def partial_path(root: Path, run: str, r: int) -> Path:
+    """The round's manifest while it is in progress (stage markers + finished stages)."""
+    return root / "runs" / run / f"round_{r:03d}" / "manifest.partial.json"
 
 
 def candidates(ctx: Context) -> list[Candidate]:
@@ -54,15 +64,17 @@ def candidates(ctx: Context) -> list[Candidate]:
     return pool_candidates(list(ctx.config.target_tasks), ranges["pool"])
 
 
-def _uncertainty_fields(scored: dict) -> dict:
+def _uncertainty_fields(scored: dict, estimator: str = "vfd") -> dict:
     ts = scored["task_scores"]
-    return {"per_task_mean_uncertainty": ts.get("vfd", {}), "uncertainty": ts}
+    return {"per_task_uncertainty": ts.get(estimator, ts["vfd"]), "uncertainty": ts}
 
 
 def _score_estimators(ctx: Context, arm: ArmConfig | None = None) -> list[str]:
+    """VFD, the arm's estimator (None: every arm's) and, for calibration, all estimators."""
     ests = ["vfd"]
-    if arm is not None and arm.estimator not in ests:
-        ests.append(arm.estimator)
+    for a in [arm] if arm is not None else list(ctx.config.arms):
+        if a.estimator not in ests:
+            ests.append(a.estimator)
     if "calibration" in ctx.config.experiments:
         ests += [e for e in ctx.config.calibration_estimators if e not in ests]
     return ests
@@ -145,8 +157,12 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[di
                 "evaluation": r0["evaluation"],
                 "per_task_success": r0["evaluation"]["per_task_success"],
                 "macro_success": r0["evaluation"]["macro_success"],
-                "per_task_mean_uncertainty": r0["per_task_mean_uncertainty"],
+                "per_task_uncertainty": r0["uncertainty"].get(
+                    arm.estimator, r0["per_task_uncertainty"]
+                ),
                 "uncertainty": r0["uncertainty"],
+                "ensemble_version": pre.version,
+                "num_demos": 0,
                 "versions": {"ensemble": pre.version},
             },
         )
@@ -155,17 +171,23 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[di
     prev_dir, prev_version = pre.ensemble_dir, pre.version
     for r in range(1, cfg.rounds + 1):
         path = manifest_path(ctx.root, run, r)
-        m = read_json(path) or _base_manifest(cfg.name, run, arm, seed, r)
+        partial = partial_path(ctx.root, run, r)
+        m = read_json(path) or read_json(partial) or _base_manifest(cfg.name, run, arm, seed, r)
         done = set(m["stages_done"])
         ens_dir = run_dir / "ensembles" / f"round_{r:03d}"
         version = f"{run}-r{r:03d}"
 
-        def save(stage: str, m=m, path=path, done=done, r=r) -> None:
+        def save(stage: str, m=m, path=path, partial=partial, done=done, r=r) -> None:
             faults.checkpoint(f"{stage}-unsaved", run, r)  # work done, marker not yet written
             done.add(stage)
             m["stages_done"] = [s for s in STAGES if s in done]
             m["stage"] = "done" if len(done) == len(STAGES) else stage
-            write_json(path, m)
+            if m["stage"] == "done":
+                m["created_at"] = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+                write_json(path, m)
+                partial.unlink(missing_ok=True)
+            else:
+                write_json(partial, m)
             faults.checkpoint(stage, run, r)
 
         if "select" not in done:
@@ -251,7 +273,10 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[di
             m["evaluation"] = ev
             m["per_task_success"] = ev["per_task_success"]
             m["macro_success"] = ev["macro_success"]
-            m.update(_uncertainty_fields(score_pool(ctx, cands, _score_estimators(ctx, arm))))
+            scored = score_pool(ctx, cands, _score_estimators(ctx, arm))
+            m.update(_uncertainty_fields(scored, arm.estimator))
+            m["ensemble_version"] = version
+            m["num_demos"] = len(m["collection"]["collected"])
             m["timings"]["evaluate_s"] = time.perf_counter() - t0
             save("evaluate")
             _log_round(run, r, cfg.rounds, m)
@@ -262,13 +287,18 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[di
 
 
 def _base_manifest(experiment: str, run: str, arm: ArmConfig, seed: int, r: int) -> dict:
+    """Dashboard keys (service/uqvla/server/dashboard_routes.py MANIFEST_FORMAT) + the audit."""
     return {
+        "format": MANIFEST_FORMAT,
         "schema": SCHEMA,
         "experiment": experiment,
         "run": run,
         "arm": arm.model_dump(mode="json"),
         "seed": seed,
         "round": r,
+        "strategy": arm.strategy,
+        "estimator": arm.estimator,
+        "tau": arm.tau,
         "stage": "",
         "stages_done": [],
         "timings": {},
@@ -344,5 +374,4 @@ def _log_round(run: str, r: int, rounds: int, m: dict) -> None:
         f"trained {m['training'].get('steps', 0)} steps in {m['training']['seconds']:.0f}s, "
         f"macro SR {m['macro_success']:.3f} ({sr})"
     )
-    log.info(msg)
-    print(msg, flush=True)
+    tqdm.write(msg)  # one line per round, printed above any progress bar
