@@ -3,12 +3,12 @@
 1. Latency for one observation with two 128x128 cameras, sequential calls:
    in-process ``engine.submit`` (called on the server's event loop) vs a gRPC round trip vs
    an HTTP round trip (targets: gRPC <= 1.3x, HTTP <= 1.6x the in-process time).
-2. Throughput with 8 concurrent closed-loop gRPC clients: batching on (max_batch=16) vs
+2. Throughput with 8 concurrent closed-loop gRPC client processes: batching on (max_batch=16) vs
    max_batch=1 (target >= 3x).
 
 The ensemble is the default policy architecture (M = 2, H = 50, two 128x128 cameras) with
-random weights: compute cost is the same as a trained one. Clients and servers share this
-process (loopback), which is the conservative setting for the transport overheads.
+random weights: compute cost is the same as a trained one. Latency clients share the server's
+process (loopback); throughput clients are separate processes, as robots would be.
 
     .venv/bin/python bench/serving.py [--device cuda] [--reps 30] [--calls 25] [--json out.json]
 """
@@ -19,20 +19,16 @@ import argparse
 import asyncio
 import json
 import statistics
-import threading
+import subprocess
+import sys
 import time
+from typing import Any
 
 import grpc
-import httpx
 import numpy as np
-import torch
-from tqdm import tqdm
 
-from uqvla.ensemble import make_random_ensemble
-from uqvla.policies.default import DefaultPolicyConfig
-from uqvla.server.engine import ScoreOptions
-from uqvla.server.launch import ServerHandle, serve_in_thread
-from uqvla.server.settings import ServerSettings
+# The client side imports only the SDK's pieces (no torch): throughput clients run as separate
+# processes (``--client-worker``) so they do not share the server's interpreter lock.
 from uqvla_client import codec
 from uqvla_client.types import Observation
 from uqvla_client.v1 import uncertainty_pb2 as pb
@@ -56,7 +52,12 @@ def _request(obs: Observation, seed: int) -> pb.ActRequest:
     )
 
 
-def latency(handle: ServerHandle, settings: ServerSettings, reps: int) -> dict[str, float]:
+def latency(handle: Any, settings: Any, reps: int) -> dict[str, float]:
+    import httpx
+    from tqdm import tqdm
+
+    from uqvla.server.engine import ScoreOptions
+
     obs = _observation(np.random.default_rng(0))
     req = _request(obs, 1)
     engine = handle.services.engine
@@ -102,36 +103,44 @@ def latency(handle: ServerHandle, settings: ServerSettings, reps: int) -> dict[s
     return res
 
 
-def throughput(handle: ServerHandle, clients: int, calls: int) -> dict[str, float]:
-    rng = np.random.default_rng(1)
-    reqs = [
-        [_request(_observation(rng), k * calls + i) for i in range(calls)] for k in range(clients)
+def client_worker(address: str, index: int, calls: int) -> None:
+    """One closed-loop client process: warm up, say ready, wait for 'go', run, report JSON."""
+    rng = np.random.default_rng(1000 + index)
+    reqs = [_request(_observation(rng), index * calls + i) for i in range(calls)]
+    with grpc.insecure_channel(address) as ch:
+        stub = pb_grpc.UncertaintyServiceStub(ch)
+        stub.Act(reqs[0], timeout=600)  # connection + first pass
+        print("ready", flush=True)
+        sys.stdin.readline()
+        sizes = []
+        for req in reqs:
+            sizes.append(stub.Act(req, timeout=600).timings.batch_size)
+        print(json.dumps({"end": time.time(), "batch_sizes": sizes}), flush=True)
+
+
+def throughput(handle: Any, clients: int, calls: int) -> dict[str, float]:
+    """``clients`` closed-loop gRPC client processes; requests/s from 'go' to the last answer."""
+    cmd = [sys.executable, __file__, "--client-worker", handle.grpc_address, "--calls", str(calls)]
+    procs = [
+        subprocess.Popen(
+            [*cmd, "--index", str(k)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
+        for k in range(clients)
     ]
-    barrier = threading.Barrier(clients + 1)
-    sizes: list[int] = []
-    errors: list[BaseException] = []
-
-    def client(k: int) -> None:
-        with grpc.insecure_channel(handle.grpc_address) as ch:
-            stub = pb_grpc.UncertaintyServiceStub(ch)
-            stub.Act(reqs[k][0], timeout=600)  # warm-up (connection + first pass)
-            barrier.wait()
-            try:
-                for req in reqs[k]:
-                    sizes.append(stub.Act(req, timeout=600).timings.batch_size)
-            except BaseException as exc:  # noqa: BLE001
-                errors.append(exc)
-
-    threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
-    for t in threads:
-        t.start()
-    barrier.wait()
-    t0 = time.perf_counter()
-    for t in threads:
-        t.join()
-    elapsed = time.perf_counter() - t0
-    if errors:
-        raise errors[0]
+    try:
+        for p in procs:
+            if p.stdout.readline().strip() != "ready":
+                raise RuntimeError("a client worker failed to start")
+        t0 = time.time()
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        reports = [json.loads(p.stdout.readline()) for p in procs]
+    finally:
+        for p in procs:
+            p.wait(60)
+    elapsed = max(r["end"] for r in reports) - t0
+    sizes = [b for r in reports for b in r["batch_sizes"]]
     return {
         "requests_per_s": clients * calls / elapsed,
         "mean_batch": float(np.mean(sizes)),
@@ -158,7 +167,18 @@ def main() -> None:
     ap.add_argument("--max-wait-ms", type=float, default=5.0)
     ap.add_argument("--torch-threads", type=int, default=None, help="e.g. 1 on a shared CPU")
     ap.add_argument("--json", help="also write the numbers here")
+    ap.add_argument("--client-worker", metavar="ADDRESS", help=argparse.SUPPRESS)
+    ap.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.client_worker:
+        return client_worker(args.client_worker, args.index, args.calls)
+
+    import torch
+
+    from uqvla.ensemble import make_random_ensemble
+    from uqvla.policies.default import DefaultPolicyConfig
+    from uqvla.server.launch import serve_in_thread
+    from uqvla.server.settings import ServerSettings
 
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
