@@ -75,14 +75,14 @@ def settings_from_args(args: argparse.Namespace):
 def _serve(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from uqvla.server import logs
-    from uqvla.server.launch import serve_forever
-
     try:
         settings = settings_from_args(args)
     except ValidationError as exc:
         print(f"uqvla serve: invalid settings:\n{exc}", file=sys.stderr)
         return 2
+    from uqvla.server import logs
+    from uqvla.server.launch import serve_forever  # torch and the models: after validation
+
     logs.configure(json_logs=settings.log_json, level=args.log_level)
     serve_forever(settings)
     return 0
