@@ -10,7 +10,8 @@ The ensemble is the default policy architecture (M = 2, H = 50, two 128x128 came
 random weights: compute cost is the same as a trained one. Latency clients share the server's
 process (loopback); throughput clients are separate processes, as robots would be.
 
-    .venv/bin/python bench/serving.py [--device cuda] [--reps 30] [--calls 25] [--json out.json]
+    .venv/bin/python bench/serving.py [--model default|small] [--device cuda] [--torch-threads 1]
+        [--reps 30] [--calls 25] [--json out.json]
 """
 
 from __future__ import annotations
