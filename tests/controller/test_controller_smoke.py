@@ -19,13 +19,17 @@ REPORT_FILES = (
     "plots/calibration_scatter.png",
     "plots/failure_detection.png",
 )
-DASHBOARD_KEYS = (
+DASHBOARD_KEYS = (  # service/uqvla/server/dashboard_routes.py MANIFEST_FORMAT
+    "format",
     "round",
-    "run",
-    "stage",
+    "ensemble_version",
+    "num_demos",
+    "strategy",
+    "estimator",
+    "tau",
     "per_task_success",
     "macro_success",
-    "per_task_mean_uncertainty",
+    "per_task_uncertainty",
 )
 
 

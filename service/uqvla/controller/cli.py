@@ -18,6 +18,11 @@ def add_subcommands(sub: argparse._SubParsersAction, commands: dict) -> None:
         help="real robots: after each selection, wait for the queried demos to appear in D_new",
     )
     p.add_argument("--poll-s", type=float, default=5.0, help="operator mode: poll interval")
+    p.add_argument(
+        "--keep-serving",
+        action="store_true",
+        help="embedded service: keep serving (and the dashboard) after the run until Ctrl-C",
+    )
     p.add_argument("--log-level", default="INFO")
     r = sub.add_parser(
         "report", help="regenerate report.md / report.json / plots from a run folder"

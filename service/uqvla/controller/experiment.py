@@ -46,6 +46,7 @@ def run_experiment(
     wait_for_operator: bool = False,
     operator_poll_s: float = 5.0,
     operator_timeout_s: float | None = None,
+    keep_serving: bool = False,
 ) -> Path:
     """Run (or resume) every stage the config asks for; returns the report path."""
     root = Path(root).absolute()
@@ -55,7 +56,11 @@ def run_experiment(
     ctx = Context(
         config,
         root,
-        ServiceLink(config.service, root / "service.sqlite"),
+        ServiceLink(
+            config.service,
+            root / "service.sqlite",
+            dashboard_runs_dir=root / "runs" / run_name(config.arms[0], config.seeds[0]),
+        ),
         Workers(config.executor),
         wait_for_operator=wait_for_operator,
         operator_poll_s=operator_poll_s,
@@ -83,7 +88,14 @@ def run_experiment(
         )
         write_json(root / "status.json", state)
         print(f"report: {report}")
-        print(f"service: {ctx.link.http_url}")
+        print(f"service: {ctx.link.http_url}  (dashboard: {ctx.link.http_url}/dashboard)")
+        if keep_serving and ctx.link.embedded:
+            print("serving the final ensemble until Ctrl-C")
+            try:
+                while True:
+                    time.sleep(3600)
+            except KeyboardInterrupt:
+                pass
         return report
     finally:
         ctx.workers.close()

@@ -202,6 +202,7 @@ def _plots(root: Path, report: dict) -> list[str]:
             ax.fill_between(x, mean - std, mean + std, alpha=0.2)
         ax.set_xlabel("round")
         ax.set_ylabel("macro success rate")
+        ax.set_ylim(-0.05, 1.05)
         ax.set_title("Active fine-tuning: learning curves (mean ± std over seeds)")
         ax.legend(fontsize=8)
         fig.tight_layout()
@@ -219,6 +220,8 @@ def _plots(root: Path, report: dict) -> list[str]:
             )
             e = cal["estimators"][est]["neg_spearman"]
             ax.set_title(f"{est}: -ρ {_fmt(*(e or (None, None)), digits=2)}", fontsize=9)
+            ax.set_ylim(-0.05, 1.05)
+            ax.ticklabel_format(axis="x", useOffset=False)
             ax.set_xlabel("task mean uncertainty U_k")
             ax.set_ylabel("task success")
         fig.tight_layout()
@@ -294,7 +297,10 @@ def _markdown(report: dict) -> str:
         if act["fewer_samples"]:
             lines += [
                 "",
-                "Sample efficiency (fraction fewer samples, B vs A):",
+                "Sample efficiency (fraction fewer samples, B vs A; METHOD.md §6 averaged over "
+                "r1 in {R-2, R-1, R}). Read with the curves: the formula credits savings whenever "
+                "B reaches A's round-r1 level earlier, so flat curves (e.g. all zero) give "
+                "non-zero 'savings' both ways.",
                 "",
                 "| B vs A | fewer samples |",
                 "|---|---|",

@@ -312,6 +312,10 @@ def _collect(ctx: Context, m: dict, d_new: Path, run: str, r: int, seed: int) ->
     have = published_keys(d_new)
     todo = [q for q in queries if q["query_id"] not in have]
     if ctx.wait_for_operator:
+        print(
+            f"service: {ctx.link.address} (record with e.g. `uqvla-sim collect --from-queries "
+            f"--service {ctx.link.address} --pool-id {ctx.pool_id} --dataset {d_new}`)"
+        )
         wait_for_operator(queries, d_new, ctx.operator_poll_s, ctx.operator_timeout_s)
     elif todo:
         specs = [
@@ -347,7 +351,7 @@ def wait_for_operator(
 ) -> None:
     """Operator mode: print the queries, then poll D_new until every one has an episode."""
     print(f"\nwaiting for the operator: record {len(queries)} demonstrations into {d_new}")
-    print("(LeRobotDataset episodes carrying the query id; e.g. uqvla-sim collect --from-queries)")
+    print("(LeRobotDataset episodes whose episode metadata carries the query id)")
     for q in queries:
         print(
             f"  query {q['query_id']}  {q['task_id']}  init state {q['init_state_id']}  '{q['instruction']}'"

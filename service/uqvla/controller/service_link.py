@@ -19,9 +19,12 @@ CALL_TIMEOUT_S = 600.0  # pool scoring of a large pool is one long call
 
 
 class ServiceLink:
-    def __init__(self, config: ServiceConfig, db_path: Path) -> None:
+    def __init__(
+        self, config: ServiceConfig, db_path: Path, dashboard_runs_dir: Path | None = None
+    ) -> None:
         self.config = config
         self.db_path = db_path
+        self.dashboard_runs_dir = dashboard_runs_dir
         self._handle = None
         self._client = None
         self.address = "" if config.address == "embedded" else config.address
@@ -35,7 +38,12 @@ class ServiceLink:
         if self._client is not None:
             return
         if self.embedded:
+            import os
+
             from uqvla.server.launch import serve_in_thread
+
+            if self.dashboard_runs_dir is not None:  # the dashboard's round history
+                os.environ.setdefault("UQVLA_DASHBOARD_RUNS_DIR", str(self.dashboard_runs_dir))
             from uqvla.server.settings import ServerSettings
 
             settings = ServerSettings(

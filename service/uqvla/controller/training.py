@@ -12,6 +12,7 @@ import shutil
 import time
 from pathlib import Path
 
+from uqvla.controller.atomic import read_json, write_json
 from uqvla.controller.config import ExperimentConfig
 from uqvla.ensemble import load_ensemble, save_ensemble
 from uqvla.policies.default import DefaultPolicyConfig
@@ -53,19 +54,32 @@ def _train_config(config: ExperimentConfig, steps: int, seed: int) -> TrainConfi
     )
 
 
-def _write_atomically(members, path: Path, version: str) -> None:
+TRAINING_INFO = "training.json"
+
+
+def _write_atomically(members, path: Path, version: str, info: dict) -> dict:
+    """Members + their training record into a temp folder, then one rename into place."""
     tmp = path.parent / f".{path.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     save_ensemble(members, tmp, version=version)
+    write_json(tmp / TRAINING_INFO, info)
     os.rename(tmp, path)  # the final name appears only once every member is on disk
+    return info
+
+
+def _reuse(path: Path) -> dict | None:
+    """A complete ensemble folder from a run killed before its stage marker was written."""
+    if not (path / "ensemble.json").is_file():
+        return None
+    return (read_json(path / TRAINING_INFO) or {}) | {"reused": True}
 
 
 def pretrain(
     config: ExperimentConfig, pre: FrameTable, out: Path, version: str, seed: int, members: int
 ) -> dict:
     """Pi_0: M members from different init/data-order seeds on D_pre (eq. 14 with D_new empty)."""
-    if (out / "ensemble.json").is_file():
-        return {"skipped": True, "version": version}
+    if (done := _reuse(out)) is not None:
+        return done
     start = time.perf_counter()
     ms, results = train_ensemble(
         pre,
@@ -74,14 +88,18 @@ def pretrain(
         train_config=_train_config(config, config.training.pretrain_steps, seed * 1000),
         num_members=members,
     )
-    _write_atomically(ms, out, version)
-    return {
-        "version": version,
-        "steps": config.training.pretrain_steps,
-        "final_loss": [r.final_loss for r in results],
-        "seconds": time.perf_counter() - start,
-        "frames": len(pre),
-    }
+    return _write_atomically(
+        ms,
+        out,
+        version,
+        {
+            "version": version,
+            "steps": config.training.pretrain_steps,
+            "final_loss": [r.final_loss for r in results],
+            "seconds": time.perf_counter() - start,
+            "frames": len(pre),
+        },
+    )
 
 
 def finetune(
@@ -94,9 +112,9 @@ def finetune(
     seed: int,
 ) -> dict:
     """Warm-start every member from its previous weights; optimizer + schedule are new."""
+    if (done := _reuse(out)) is not None:
+        return done
     start = time.perf_counter()
-    if (out / "ensemble.json").is_file():
-        return {"version": version, "reused": True, "seconds": 0.0}
     init = list(load_ensemble(previous).members)
     ms, results = train_ensemble(
         pre,
@@ -105,15 +123,19 @@ def finetune(
         num_members=len(init),
         init=init,  # type: ignore[arg-type]
     )
-    _write_atomically(ms, out, version)
-    return {
-        "version": version,
-        "steps": config.training.finetune_steps,
-        "batch_size": config.training.batch_size,
-        "lam": config.training.lam,
-        "seed": seed,
-        "final_loss": [r.final_loss for r in results],
-        "seconds": time.perf_counter() - start,
-        "pre_frames": len(pre),
-        "new_frames": 0 if new is None else len(new),
-    }
+    return _write_atomically(
+        ms,
+        out,
+        version,
+        {
+            "version": version,
+            "steps": config.training.finetune_steps,
+            "batch_size": config.training.batch_size,
+            "lam": config.training.lam,
+            "seed": seed,
+            "final_loss": [r.final_loss for r in results],
+            "seconds": time.perf_counter() - start,
+            "pre_frames": len(pre),
+            "new_frames": 0 if new is None else len(new),
+        },
+    )

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from tqdm.auto import tqdm
 
 from uqvla.controller.config import ExecutorConfig
-from uqvla.controller.pool import controller_job
+from uqvla.controller.pool import RENDER_PREFIX, controller_job
 from uqvla_sim.jobs import EpisodeJob, JobResult
 
 
@@ -26,6 +26,7 @@ class Workers:
     def __init__(self, config: ExecutorConfig) -> None:
         self.config = config
         self._executor = None
+        self._render_executor = None
 
     def _ensure(self):
         if self._executor is None:
@@ -39,11 +40,24 @@ class Workers:
                 )
         return self._executor
 
+    def _local(self):
+        """Pool renders need the controller's job function, which only local workers run."""
+        if self.config.kind == "local":
+            return self._ensure()
+        if self._render_executor is None:
+            from uqvla_sim.executor import make_executor
+
+            self._render_executor = make_executor("local", 1, job_fn=controller_job)
+        return self._render_executor
+
     def run(self, jobs: Sequence[EpisodeJob], desc: str) -> dict[str, JobResult]:
         """Run ``jobs`` to one result each, with a progress bar; results keyed by job id."""
         if not jobs:
             return {}
-        executor = self._ensure()
+        renders = [j.job_id.startswith(RENDER_PREFIX) for j in jobs]
+        if any(renders) and not all(renders):
+            raise ValueError("jobs: pool renders and episodes go in separate calls")
+        executor = self._local() if renders[0] else self._ensure()
         wanted = [j.job_id for j in jobs]
         bar = tqdm(total=len(jobs), desc=desc, unit="ep", leave=False, dynamic_ncols=True)
 
@@ -61,6 +75,7 @@ class Workers:
         return {job_id: results[job_id] for job_id in wanted}
 
     def close(self) -> None:
-        if self._executor is not None:
-            self._executor.close()
-            self._executor = None
+        for ex in (self._executor, self._render_executor):
+            if ex is not None:
+                ex.close()
+        self._executor = self._render_executor = None
