@@ -8,7 +8,11 @@ an M = 2 ensemble, B = 5, N_s = 10:
    calls the members one state at a time (the structure of the paper's reference code;
    target: batched >= 5x faster). Both use the same noise; the scores are compared.
 2. one ``act`` (score_batch at batch 1: action + VFD) vs plain single-member sampling
-   (``sample_actions``) at batch 1 (target: <= 2.5x; 2x is the floor for two members).
+   (``sample_actions``) at batch 1 (target: <= 2.5x; 2x is the floor for two members
+   called one after another). Same-config default members are fused into one call per
+   Euler step (``uqvla.uncertainty.batched.fused_members``); the same members wrapped in
+   ``PerMemberCalls`` take the generic one-call-per-member path, timed in the same
+   alternating loop, so the effect of fusing is visible side by side.
 
 Weights do not change the cost, so an untrained ensemble is used unless --ensemble is given.
 
@@ -30,8 +34,28 @@ from uqvla.ensemble import Ensemble, load_ensemble, make_random_ensemble
 from uqvla.policies.base import FlowPolicy
 from uqvla.policies.default import DefaultPolicyConfig
 from uqvla.uncertainty import sample_actions, score_batch, vfd
-from uqvla.uncertainty.batched import draw_noise
+from uqvla.uncertainty.batched import draw_noise, fused_members
 from uqvla_client.types import Observation
+
+
+class PerMemberCalls:
+    """Delegates to a member but hides its fusion hooks: the generic per-member path."""
+
+    def __init__(self, inner: FlowPolicy) -> None:
+        self.inner, self.spec = inner, inner.spec
+
+    @property
+    def device(self) -> torch.device:
+        return self.inner.device
+
+    def encode(self, observations: Sequence[Observation]) -> object:
+        return self.inner.encode(observations)
+
+    def velocity(self, ctx: object, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        return self.inner.velocity(ctx, x, s)
+
+    def to_env_actions(self, x: torch.Tensor) -> torch.Tensor:
+        return self.inner.to_env_actions(x)
 
 
 def make_observations(n: int, spec, seed: int = 0) -> list[Observation]:
@@ -112,6 +136,25 @@ def timed_pair(
     return statistics.median(times_a), statistics.median(times_b), out_a, out_b
 
 
+def timed_group(
+    fns: Sequence[Callable[[], object]], repeats: int, device: torch.device
+) -> list[float]:
+    """Median wall times (s) of several functions run round-robin (one warm-up each)."""
+    for fn in fns:
+        fn()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in tqdm(range(repeats), desc="repeats", leave=False):
+        for k, fn in enumerate(fns):
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            fn()
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            times[k].append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
+
+
 def call_cost_floor(
     members: Sequence[FlowPolicy], one: Sequence[Observation], b: int, steps: int, reps: int
 ) -> dict[str, float]:
@@ -128,12 +171,25 @@ def call_cost_floor(
             s = torch.full((1, rows), 0.5, device=member.device)
             return lambda: member.velocity(ctx, x, s)
 
+        fused = fused_members(members)
+
+        def fused_call(rows: int) -> Callable[[], object]:
+            x = torch.randn(1, rows, spec.chunk_len, spec.model_action_dim, device=member.device)
+            s = torch.full((1,), 0.5, device=member.device)[:, None].expand(1, rows)
+            ctxs = [mem.encode(one) for mem in members]
+            return lambda: fused(ctxs, x, s)
+
         device = member.device
         t_enc, t_v1, _, _ = timed_pair(lambda: member.encode(one), call(1), reps, device)
         t_vb, t_vmb, _, _ = timed_pair(call(b), call(m * b), reps, device)
+        t_fused = timed_pair(fused_call(m * b), call(1), reps, device)[0] if fused else None
     act = m * t_enc + m * t_vb + m * (steps - 1) * t_vmb
     plain = t_enc + steps * t_v1
-    return {"encode": t_enc, "v1": t_v1, "vmb": t_vmb, "ratio": act / plain}
+    out = {"encode": t_enc, "v1": t_v1, "vmb": t_vmb, "ratio": act / plain}
+    if t_fused is not None:  # the s = 0 step is a fused call on B rows: bounded by this one
+        out["fused_vmb"] = t_fused
+        out["fused_ratio"] = (m * t_enc + steps * t_fused) / plain
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -171,47 +227,69 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"N={args.batch} | device={device} torch threads={torch.get_num_threads()}"
     )
 
-    def batched():
-        return score_batch(members, obs, seeds, num_samples=b, num_steps=steps).scores["vfd"]
+    per_member = [PerMemberCalls(mem) for mem in members]
+    fusable = fused_members(members) is not None
+    fused_note = "fused members" if fusable else "not fusable: per-member calls"
+
+    def batched(mems: Sequence[FlowPolicy] = members) -> torch.Tensor:
+        return score_batch(mems, obs, seeds, num_samples=b, num_steps=steps).scores["vfd"]
 
     t_batched, t_naive, s_batched, s_naive = timed_pair(
         batched, lambda: naive_vfd(members, obs, seeds, b, steps), rep_naive, device, warm_b=False
     )
     rel = float(((s_batched - s_naive).abs() / s_naive.abs().clamp_min(1e-12)).max())
+    t_batched_pm, _, s_batched_pm, _ = timed_pair(
+        lambda: batched(per_member), lambda: None, rep_naive, device
+    )
+    rel_fused = float(((s_batched - s_batched_pm).abs() / s_batched_pm.abs()).max())
 
     one, one_seed = obs[:1], seeds[:1]
-    t_act, t_plain, _, _ = timed_pair(
-        lambda: score_batch(members, one, one_seed, num_samples=b, num_steps=steps),
-        lambda: sample_actions(members[0], one, one_seed, num_steps=steps),
+    t_act, t_act_pm, t_plain = timed_group(
+        [
+            lambda: score_batch(members, one, one_seed, num_samples=b, num_steps=steps),
+            lambda: score_batch(per_member, one, one_seed, num_samples=b, num_steps=steps),
+            lambda: sample_actions(members[0], one, one_seed, num_steps=steps),
+        ],
         rep_act,
         device,
     )
 
     floor = call_cost_floor(members, one, b, steps, reps=rep_act)
 
+    mb = len(members) * b
     rows = [
-        (f"score {args.batch} obs: batched VFD", t_batched, ""),
+        (f"score {args.batch} obs: batched VFD ({fused_note})", t_batched, ""),
+        (f"score {args.batch} obs: batched VFD, per-member calls", t_batched_pm, ""),
         (f"score {args.batch} obs: naive reference", t_naive, ""),
         ("  speedup naive / batched", None, f"{t_naive / t_batched:6.1f}x  (target >= 5x)"),
-        ("act batch 1: action + VFD", t_act, ""),
+        ("act batch 1: action + VFD", t_act, f"({fused_note})"),
+        ("act batch 1: action + VFD, per-member calls", t_act_pm, ""),
         ("act batch 1: plain sampling", t_plain, ""),
         ("  latency ratio act+VFD / plain", None, f"{t_act / t_plain:6.2f}x (target <= 2.5x)"),
+        ("  ratio with per-member calls / plain", None, f"{t_act_pm / t_plain:6.2f}x"),
         (
-            "  member-call floor of that ratio",
+            "  member-call floor, per-member calls",
             None,
             f"{floor['ratio']:6.2f}x (from the calls below)",
         ),
+    ]
+    if "fused_ratio" in floor:
+        rows.append(("  member-call floor, fused", None, f"{floor['fused_ratio']:6.2f}x"))
+    rows += [
         ("member call: encode (1 obs)", floor["encode"], ""),
         ("member call: velocity R=1", floor["v1"], ""),
-        (f"member call: velocity R={len(members) * b}", floor["vmb"], ""),
+        (f"member call: velocity R={mb}", floor["vmb"], ""),
     ]
-    print(f"{'measurement':<40} {'median ms':>10}  ratio")
+    if "fused_vmb" in floor:
+        rows.append((f"fused call: all members, R={mb}", floor["fused_vmb"], ""))
+    print(f"{'measurement':<52} {'median ms':>10}  ratio")
     for name, seconds, note in rows:
         ms = f"{seconds * 1e3:10.2f}" if seconds is not None else " " * 10
-        print(f"{name:<40} {ms}  {note}")
+        print(f"{name:<52} {ms}  {note}")
     print(
-        f"repeats (alternating pairs, medians): score {rep_naive}, act {rep_act}; "
-        f"max rel. difference batched vs naive VFD: {rel:.2e}"
+        f"repeats (alternating, medians): score {rep_naive}, act {rep_act}; "
+        f"max rel. difference batched vs naive VFD: {rel:.2e}; "
+        f"fused vs per-member calls: {rel_fused:.2e}"
     )
 
 

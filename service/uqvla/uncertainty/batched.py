@@ -16,11 +16,19 @@ Noise for observation n comes from its own ``torch.Generator`` seeded from ``see
 requests were batched, and ``sample_actions`` with the same seed returns exactly ``actions``.
 Padded model dims (Dm > D) are sliced off before every score. Everything shares the one
 integrator in ``uqvla.flow``.
+
+Fused members: when every member declares the same ``fusion_key()`` and its class offers
+``stack(members)`` (the default policy does: same class, same config), the M member calls of
+a step become ONE fused call (stacked weights, batched matmuls) that returns all M
+velocities, (M, N, R, H, Dm). At batch 1 a member call costs mostly per-op dispatch, so this
+is what keeps act-with-VFD near plain sampling's latency. The numbers are the same up to
+float round-off. Other members (e.g. the SmolVLA adapter) keep one call per member per step.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import weakref
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,6 +81,48 @@ def draw_noise(
     return out
 
 
+# -------------------------------------------------------------------------- fused members
+
+# A fused evaluator: (contexts, x (N, R, H, Dm) or (M, N, R, H, Dm), s (N, R)) -> (M, N, R, H, Dm).
+Fused = Callable[[Sequence[Any], torch.Tensor, torch.Tensor], torch.Tensor]
+
+# Stacked weights are a copy (~3 MB per default member), so they are built once per set of
+# members and rebuilt only when a member's weights change (``matches``). Keyed by member ids;
+# weak references make sure an id reused by a new object is not mistaken for the old one.
+_FUSED_CACHE: dict[tuple[int, ...], tuple[list[weakref.ref], Any]] = {}
+_FUSED_CACHE_SIZE = 4
+
+
+def fused_members(members: Sequence[FlowPolicy]) -> Fused | None:
+    """One fused evaluator for these members, or None when they cannot be fused.
+
+    Fusable: at least two members, all of one class with a ``stack`` classmethod /
+    staticmethod and equal ``fusion_key()`` (for the default policy: the same config).
+    """
+    if len(members) < 2:
+        return None
+    cls = type(members[0])
+    if any(type(mem) is not cls for mem in members):
+        return None
+    if not (callable(getattr(cls, "stack", None)) and callable(getattr(cls, "fusion_key", None))):
+        return None
+    keys = [mem.fusion_key() for mem in members]  # type: ignore[attr-defined]
+    if any(key != keys[0] for key in keys[1:]):
+        return None
+    ids = tuple(id(mem) for mem in members)
+    hit = _FUSED_CACHE.get(ids)
+    if hit is not None:
+        refs, fused = hit
+        if all(r() is mem for r, mem in zip(refs, members, strict=True)) and fused.matches(members):
+            return fused
+    fused = cls.stack(members)  # type: ignore[attr-defined]
+    _FUSED_CACHE.pop(ids, None)
+    while len(_FUSED_CACHE) >= _FUSED_CACHE_SIZE:
+        _FUSED_CACHE.pop(next(iter(_FUSED_CACHE)))  # oldest first
+    _FUSED_CACHE[ids] = ([weakref.ref(mem) for mem in members], fused)
+    return fused
+
+
 # ------------------------------------------------------------------------- stacked fields
 
 
@@ -84,6 +134,7 @@ class _StackedField:
     squared disagreement sum_{j != owner} kappa(s) ||v_owner - v_j||^2 (env dims only, mean
     over the block's rows) is accumulated per observation. Without it each owner only sees
     its own block: plain independent sampling, one call per owner per step.
+    With ``fused`` (see ``fused_members``) each such step is one fused call instead.
     """
 
     def __init__(
@@ -95,8 +146,10 @@ class _StackedField:
         num_steps: int,
         action_dim: int,
         cross: bool,
+        fused: Fused | None = None,
     ) -> None:
         self.members, self.contexts, self.owners = members, contexts, list(owners)
+        self.fused = fused
         self.rows, self.num_steps, self.action_dim, self.cross = rows, num_steps, action_dim, cross
         self.step = 0
         self.terms: list[tuple[float, torch.Tensor]] = []  # (kappa(s_l), (N, rows) sq. norms)
@@ -114,6 +167,11 @@ class _StackedField:
                 return self.members[self.owners[0]].velocity(
                     self.contexts[self.owners[0]], x, s_all
                 )
+            if self.fused is not None and self.owners == list(range(len(self.members))):
+                # Block k is member k's: one fused call, each member on its own block.
+                blocks = x.reshape(n, len(self.owners), self.rows, *x.shape[2:]).transpose(0, 1)
+                v = self.fused(self.contexts, blocks, s_all[:, : self.rows])
+                return v.transpose(0, 1).reshape(x.shape)
             own = [
                 self.members[i].velocity(
                     self.contexts[i], x[:, self._block(k)], s_all[:, self._block(k)]
@@ -121,7 +179,12 @@ class _StackedField:
                 for k, i in enumerate(self.owners)
             ]
             return torch.cat(own, dim=1)
-        v_all = [m.velocity(c, x, s_all) for m, c in zip(self.members, self.contexts, strict=True)]
+        if self.fused is not None:
+            v_all = list(self.fused(self.contexts, x, s_all).unbind(0))
+        else:
+            v_all = [
+                m.velocity(c, x, s_all) for m, c in zip(self.members, self.contexts, strict=True)
+            ]
         self._accumulate(v_all, weight)
         if len(self.owners) == 1:
             return v_all[self.owners[0]]
@@ -271,7 +334,8 @@ def score_batch(
         else:
             owners = [0]
             x0 = draw_noise(seeds, _STREAMS["vfd"], b, h, dm)
-        field = _StackedField(members, ctxs, owners, b, num_steps, d, cross=True)
+        fused = fused_members(members)
+        field = _StackedField(members, ctxs, owners, b, num_steps, d, cross=True, fused=fused)
         x1 = euler_integrate(field, x0.to(device), num_steps)
         scores = {"vfd": field.disagreement(n) / (len(owners) * (m - 1) * num_steps)}
         actions = members[0].to_env_actions(x1[:, 0]).cpu()
@@ -282,7 +346,9 @@ def score_batch(
             if noise_mode == "two_way" and c == b:
                 ends = x1  # every member's B samples from independent noise: reuse them
             else:
-                ends = _sample(members, ctxs, seeds, "action_l2", c, num_steps, shared=False)
+                ends = _sample(
+                    members, ctxs, seeds, "action_l2", c, num_steps, shared=False, fused=fused
+                )
             chunks = torch.stack(
                 [mem.to_env_actions(ends[:, i * c : (i + 1) * c]) for i, mem in enumerate(members)],
                 dim=1,
@@ -292,14 +358,14 @@ def score_batch(
             if noise_mode == "shared" and c == b:
                 ends = x1  # all members from the same noise: reuse them
             else:
-                ends = _sample(members, ctxs, seeds, "gu", c, num_steps, shared=True)
+                ends = _sample(members, ctxs, seeds, "gu", c, num_steps, shared=True, fused=fused)
             chunks = torch.stack(
                 [mem.to_env_actions(ends[:, i * c : (i + 1) * c]) for i, mem in enumerate(members)],
                 dim=1,
             )
             scores["gu"] = baselines.gu(chunks).cpu()
         if "decu" in estimators:
-            scores["decu"] = _decu(members, ctxs, seeds, c, num_steps, d).cpu()
+            scores["decu"] = _decu(members, ctxs, seeds, c, num_steps, d, fused).cpu()
         if "ace" in estimators:
             c_ace = num_baseline_samples or ACE_DEFAULT_SAMPLES
             ends = _sample(members[:1], ctxs[:1], seeds, "ace", c_ace, num_steps, shared=False)
@@ -318,8 +384,10 @@ def _sample(
     c: int,
     num_steps: int,
     shared: bool,
+    fused: Fused | None = None,
 ) -> torch.Tensor:
-    """C samples per member, stacked (N, M*C, H, Dm): one call per member per step."""
+    """C samples per member, stacked (N, M*C, H, Dm): one call per member per step (one
+    fused call per step with ``fused``)."""
     m = len(members)
     h, dm = members[0].spec.chunk_len, members[0].spec.model_action_dim
     rows = c if shared else m * c
@@ -327,7 +395,7 @@ def _sample(
     if shared:
         x0 = x0.repeat(1, m, 1, 1)
     field = _StackedField(
-        members, ctxs, range(m), c, num_steps, members[0].spec.action_dim, cross=False
+        members, ctxs, range(m), c, num_steps, members[0].spec.action_dim, cross=False, fused=fused
     )
     return euler_integrate(field, x0.to(members[0].device), num_steps)
 
@@ -339,6 +407,7 @@ def _decu(
     c: int,
     num_steps: int,
     action_dim: int,
+    fused: Fused | None = None,
 ) -> torch.Tensor:
     """Member 0 integrates on the usual grid to s_b (a last partial step lands exactly on
     s_b), then every member's velocity is evaluated there."""
@@ -353,6 +422,8 @@ def _decu(
             x_b = x_s + v * (s_b - s)
             break
     s_all = torch.full(x_b.shape[:2], s_b, dtype=x_b.dtype, device=x_b.device)
+    if fused is not None:
+        return baselines.decu(fused(ctxs, x_b, s_all)[..., :action_dim].transpose(0, 1))
     vel = torch.stack(
         [
             mem.velocity(ctx, x_b, s_all)[..., :action_dim]

@@ -27,6 +27,7 @@ from uqvla.policies.default.encoders import (
 )
 from uqvla.policies.default.inputs import InputBatch, build_inputs
 from uqvla.policies.default.normalization import Normalizer
+from uqvla.policies.default.stacked import StackedVelocity
 from uqvla_client.types import Observation
 
 
@@ -138,6 +139,16 @@ class DefaultPolicy(nn.Module):
             h = block(h, cond)
         v = self.out_proj(self.out_norm(h)).reshape(n, r, c.chunk_len, c.model_action_dim)
         return v.to(x.dtype)
+
+    # ----- optional: fused evaluation of several members (uqvla.uncertainty.batched) -----
+    def fusion_key(self) -> tuple[str, DefaultPolicyConfig]:
+        """Members with equal keys can be evaluated together by ``stack``."""
+        return (self.spec.kind, self.config)
+
+    @staticmethod
+    def stack(members: Sequence[DefaultPolicy]) -> StackedVelocity:
+        """One fused velocity call for all these same-config members (see ``stacked``)."""
+        return StackedVelocity(members)
 
     def to_env_actions(self, x: torch.Tensor) -> torch.Tensor:
         """Normalized samples (..., H, Dm) -> env units (..., H, D)."""
