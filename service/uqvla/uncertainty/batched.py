@@ -27,6 +27,7 @@ float round-off. Other members (e.g. the SmolVLA adapter) keep one call per memb
 
 from __future__ import annotations
 
+import threading
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -91,6 +92,7 @@ Fused = Callable[[Sequence[Any], torch.Tensor, torch.Tensor], torch.Tensor]
 # weak references make sure an id reused by a new object is not mistaken for the old one.
 _FUSED_CACHE: dict[tuple[int, ...], tuple[list[weakref.ref], Any]] = {}
 _FUSED_CACHE_SIZE = 4
+_FUSED_LOCK = threading.Lock()  # the server's engine and pool scoring may score concurrently
 
 
 def fused_members(members: Sequence[FlowPolicy]) -> Fused | None:
@@ -102,7 +104,7 @@ def fused_members(members: Sequence[FlowPolicy]) -> Fused | None:
     if len(members) < 2:
         return None
     cls = type(members[0])
-    if any(type(mem) is not cls for mem in members):
+    if any(type(mem) is not cls or mem.device != members[0].device for mem in members):
         return None
     if not (callable(getattr(cls, "stack", None)) and callable(getattr(cls, "fusion_key", None))):
         return None
@@ -110,17 +112,20 @@ def fused_members(members: Sequence[FlowPolicy]) -> Fused | None:
     if any(key != keys[0] for key in keys[1:]):
         return None
     ids = tuple(id(mem) for mem in members)
-    hit = _FUSED_CACHE.get(ids)
-    if hit is not None:
-        refs, fused = hit
-        if all(r() is mem for r, mem in zip(refs, members, strict=True)) and fused.matches(members):
-            return fused
-    fused = cls.stack(members)  # type: ignore[attr-defined]
-    _FUSED_CACHE.pop(ids, None)
-    while len(_FUSED_CACHE) >= _FUSED_CACHE_SIZE:
-        _FUSED_CACHE.pop(next(iter(_FUSED_CACHE)))  # oldest first
-    _FUSED_CACHE[ids] = ([weakref.ref(mem) for mem in members], fused)
-    return fused
+    with _FUSED_LOCK:
+        hit = _FUSED_CACHE.get(ids)
+        if hit is not None:
+            refs, fused = hit
+            if all(r() is mem for r, mem in zip(refs, members, strict=True)) and fused.matches(
+                members
+            ):
+                return fused
+        fused = cls.stack(members)  # type: ignore[attr-defined]
+        _FUSED_CACHE.pop(ids, None)
+        while len(_FUSED_CACHE) >= _FUSED_CACHE_SIZE:
+            _FUSED_CACHE.pop(next(iter(_FUSED_CACHE)))  # oldest first
+        _FUSED_CACHE[ids] = ([weakref.ref(mem) for mem in members], fused)
+        return fused
 
 
 # ------------------------------------------------------------------------- stacked fields

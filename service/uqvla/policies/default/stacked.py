@@ -12,6 +12,7 @@ The stacked weights are a snapshot (detached copies): rebuild after the weights 
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -68,6 +69,7 @@ class StackedVelocity:
         self.out_norm_eps = members[0].out_norm.eps
         self.block_eps = members[0].blocks[0].norm.eps if config.num_blocks else 1e-5
         self._time_cache: dict[tuple[float, ...], torch.Tensor] = {}
+        self._lock = threading.Lock()
 
     def matches(self, members: Sequence[DefaultPolicy]) -> bool:
         """True while these members' weights are still the ones stacked here."""
@@ -80,14 +82,16 @@ class StackedVelocity:
         values at every call, so one-time-per-observation results are memoized by value.
         """
         key = tuple(s.reshape(-1).tolist()) if s.shape[1] == 1 else None
-        if key is not None and key in self._time_cache:
-            return self._time_cache[key]
+        hit = self._time_cache.get(key) if key is not None else None
+        if hit is not None:
+            return hit
         emb = sinusoidal_embedding(s, self.config.time_embed_dim).reshape(1, s.numel(), -1)
         t = self._linear("time2", F.silu(self._linear("time1", emb)))
         if key is not None:
-            if len(self._time_cache) >= _TIME_CACHE_SIZE:
-                self._time_cache.pop(next(iter(self._time_cache)))  # oldest first
-            self._time_cache[key] = t
+            with self._lock:  # callers on several threads may share one stacked evaluator
+                while len(self._time_cache) >= _TIME_CACHE_SIZE:
+                    self._time_cache.pop(next(iter(self._time_cache)))  # oldest first
+                self._time_cache[key] = t
         return t
 
     def _linear(self, name: str, h: torch.Tensor) -> torch.Tensor:
