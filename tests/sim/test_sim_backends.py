@@ -9,6 +9,7 @@ from uqvla_sim.envs.libero_backend import LiberoAssetsMissing, find_assets
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["Lift", "Stack", "PickPlaceCan"])
 def test_robosuite_env_reset_observe_and_expert(name):
     env = make_env(f"robosuite/{name}", render=True)

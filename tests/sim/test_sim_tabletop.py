@@ -143,6 +143,7 @@ def test_expert_rollouts_are_reproducible_and_seed_dependent(env):
     assert np.abs(a1 - a3).max() > 0.05  # a different expert seed gives a different demo
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task_id", TARGET)
 def test_expert_solves_target_task(env, task_id):
     use(env, task_id)

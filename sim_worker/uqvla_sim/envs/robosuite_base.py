@@ -74,6 +74,9 @@ class RobosuiteSimEnv(abc.ABC):
         self.camera_size = camera_size
         self.render_enabled = render
         with preserved_global_rng():
+            # Some robosuite objects draw their size from the global RNG when built (Lift's
+            # cube): seed it so the model, and so the stored states, are the same everywhere.
+            np.random.seed(stable_seed(task.task_id, "model") % (2**31 - 1))
             self.env = self._make_robosuite_env(camera_size)
             self.env.reset()
         self.robot = self.env.robots[0]
