@@ -17,6 +17,7 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -103,6 +104,10 @@ def episode_throughput(service: str, *, workers: int, episodes: int, steps: int,
     }
 
 
+def _median_run(runs: list[dict]) -> dict:
+    return sorted(runs, key=lambda r: r["steps_per_s"])[len(runs) // 2]
+
+
 def _task_id() -> str:
     from uqvla_sim.envs import list_tasks
 
@@ -117,6 +122,7 @@ def main() -> None:
     p.add_argument("--chunk-len", type=int, default=50)
     p.add_argument("--episodes", type=int, default=4, help="episodes per throughput run")
     p.add_argument("--episode-steps", type=int, default=40)
+    p.add_argument("--repeats", type=int, default=3, help="interleaved repeats (medians)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
 
@@ -125,23 +131,44 @@ def main() -> None:
     server = ctx.Process(target=_serve, args=(child, args.camera_size, args.chunk_len))
     server.start()
     service = parent.recv()
-    out: dict = {"cpu_count": os.cpu_count(), "args": vars(args), "service": service}
+    out: dict = {
+        "cpu_count": os.cpu_count(),
+        "load_average_before": os.getloadavg(),
+        "args": vars(args),
+        "service": service,
+    }
     try:
         from uqvla_sim.envs import make_env
 
         env = make_env(_task_id(), camera_size=args.camera_size)
+        kw = {"steps": args.steps, "execute": args.execute_steps}
+        runs: dict[str, list] = {"decisions": [], "every": [], "sim_d": [], "sim_e": []}
         with connect(service) as client:
-            kw = {"steps": args.steps, "execute": args.execute_steps}
-            decisions = steps_per_second(env, client, every_step=False, **kw)
-            every = steps_per_second(env, client, every_step=True, **kw)
+            # Interleaved repeats, medians reported: the host is shared, so load drifts.
+            for _ in range(args.repeats):
+                runs["decisions"].append(steps_per_second(env, client, every_step=False, **kw))
+                runs["every"].append(steps_per_second(env, client, every_step=True, **kw))
+                runs["sim_d"].append(sim_only_steps_per_second(env, every_step=False, **kw))
+                runs["sim_e"].append(sim_only_steps_per_second(env, every_step=True, **kw))
+        env.close()
+        decisions = _median_run(runs["decisions"])
+        every = _median_run(runs["every"])
         out["rollout_render_at_decisions"] = decisions
         out["rollout_render_every_step"] = every
         out["rollout_speedup"] = decisions["steps_per_s"] / every["steps_per_s"]
-        sim_d = sim_only_steps_per_second(env, every_step=False, **kw)
-        sim_e = sim_only_steps_per_second(env, every_step=True, **kw)
+        out["rollout_speedups_per_repeat"] = [
+            d["steps_per_s"] / e["steps_per_s"]
+            for d, e in zip(runs["decisions"], runs["every"], strict=True)
+        ]
+        # Unit costs (medians): one render of both cameras, one physics step, one act call.
+        out["unit_costs_ms"] = {
+            "render_both_cameras": 1e3 * every["render_s"] / every["steps"],
+            "physics_step": 1e3 * decisions["physics_s"] / decisions["steps"],
+            "act_round_trip": 1e3 * decisions["service_s"] / decisions["decisions"],
+        }
+        sim_d, sim_e = statistics.median(runs["sim_d"]), statistics.median(runs["sim_e"])
         out["sim_only_steps_per_s"] = {"render_at_decisions": sim_d, "render_every_step": sim_e}
         out["sim_only_speedup"] = sim_d / sim_e
-        env.close()
         tp = [
             episode_throughput(
                 service,
@@ -154,13 +181,15 @@ def main() -> None:
         ]
         out["throughput"] = tp
         out["throughput_speedup_2_vs_1"] = tp[1]["eps_per_min"] / tp[0]["eps_per_min"]
+        out["load_average_after"] = os.getloadavg()
     finally:
         parent.send("stop")
         server.join(timeout=30)
     print(json.dumps(out, indent=2))
     print(
         f"\nrollout steps/s: {decisions['steps_per_s']:.2f} (render at decisions) vs "
-        f"{every['steps_per_s']:.2f} (every step) -> {out['rollout_speedup']:.1f}x\n"
+        f"{every['steps_per_s']:.2f} (every step) -> {out['rollout_speedup']:.1f}x (median of "
+        f"{args.repeats}; unit costs ms: {json.dumps(out['unit_costs_ms'])})\n"
         f"sim-only steps/s: {sim_d:.2f} vs {sim_e:.2f} -> {out['sim_only_speedup']:.1f}x\n"
         f"episodes/min: {tp[0]['eps_per_min']:.2f} (1 worker) vs {tp[1]['eps_per_min']:.2f} "
         f"(2 workers) -> {out['throughput_speedup_2_vs_1']:.2f}x"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import pytest
 from workers_support import CAMERA_SIZE, closed_port, first_task_id, grpc_url, service
@@ -13,7 +14,6 @@ from uqvla_sim.executor import LocalProcessExecutor, make_executor
 from uqvla_sim.jobs import EpisodeJob
 from uqvla_sim.runner import RunnerConfig, ServiceRetry
 
-pytestmark = [pytest.mark.sim, pytest.mark.slow]
 _ = service
 
 
@@ -62,6 +62,8 @@ def _check_retried_once(results, killer: Killer, service_handle) -> None:
         assert client.get_episode(victim.record.episode_id)["status"] == "closed"
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_local_worker_killed_mid_job_is_retried_once_elsewhere(service) -> None:
     killer = Killer("victim")
     url = grpc_url(service)
@@ -71,6 +73,8 @@ def test_local_worker_killed_mid_job_is_retried_once_elsewhere(service) -> None:
     _check_retried_once(results, killer, service)
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_local_job_fails_with_a_record_once_its_retries_are_spent(service) -> None:
     # max_retries=0 keeps this fast (no replacement worker); the budget check is the same one
     # that let the job above run twice.
@@ -84,6 +88,21 @@ def test_local_job_fails_with_a_record_once_its_retries_are_spent(service) -> No
     assert f"pid {killer.killed[0]}" in result.error["message"] and "-9" in result.error["message"]
 
 
+def hanging_job(job, ctx, emit, attempt):  # a worker wedged inside a job (top level: picklable)
+    emit("started", job.job_id, {"pid": os.getpid(), "attempt": attempt})
+    time.sleep(3600)
+
+
+def test_local_job_over_its_time_limit_is_killed_retried_then_failed() -> None:
+    job = EpisodeJob("hang", "collect", "tabletop/any", 0, dataset_root="/nonexistent")
+    killer = Killer("none")
+    with LocalProcessExecutor(1, max_retries=1, job_timeout_s=1.0, job_fn=hanging_job) as ex:
+        results = ex.run([job], on_event=killer)
+    assert results["hang"].error["code"] == "WORKER_DIED" and results["hang"].attempts == 2
+    assert len(set(killer.pids["hang"])) == 2  # the retry ran in a fresh process
+
+
+@pytest.mark.sim
 def test_local_unavailable_service_fails_the_job_with_a_clear_record() -> None:
     job = EpisodeJob(
         job_id="down",
@@ -100,6 +119,8 @@ def test_local_unavailable_service_fails_the_job_with_a_clear_record() -> None:
     assert "unavailable after 2 attempts" in results["down"].error["message"]
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_ray_worker_killed_mid_job_is_retried_once_elsewhere(service) -> None:
     pytest.importorskip("ray")
     killer = Killer("victim")

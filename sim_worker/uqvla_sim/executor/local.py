@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
 from uqvla_sim.jobs import EpisodeJob, JobResult, WorkerContext, run_job
 
 JobFn = Callable[..., JobResult]
+STARTUP_TIMEOUT_S = 300.0  # spawn + imports + first env build, on a loaded 2-core host
 
 
 def _worker_main(conn: Connection, job_fn: JobFn) -> None:
@@ -49,6 +51,8 @@ class _Worker:
     conn: Connection
     job: EpisodeJob | None = None
     attempt: int = 0
+    assigned_at: float = 0.0
+    started_at: float | None = None  # when the worker reported the job started
     state: _JobState | None = None
     dead: bool = False
 
@@ -65,6 +69,7 @@ class LocalProcessExecutor(Executor):
         num_workers: int = 2,
         *,
         max_retries: int = 1,
+        job_timeout_s: float | None = None,
         job_fn: JobFn = run_job,
         start_method: str = "spawn",
     ) -> None:
@@ -75,6 +80,9 @@ class LocalProcessExecutor(Executor):
             raise ValueError("max_retries: must be >= 0")
         self.num_workers = num_workers
         self.max_retries = max_retries
+        # A job running longer than this since it started in its worker (a wedged renderer, a
+        # hung connection) has its worker killed: a worker death, so retried, then failed.
+        self.job_timeout_s = job_timeout_s
         self._job_fn = job_fn
         self._mp = mp.get_context(start_method)
         self._workers: list[_Worker] = []
@@ -100,6 +108,7 @@ class LocalProcessExecutor(Executor):
             for worker in busy:  # a death can be noticed without its sentinel in `ready`
                 if not worker.dead and not worker.process.is_alive():
                     self._service(worker, emit)
+            self._kill_overdue()
         return {job_id: self._results[job_id] for job_id in self._submitted}
 
     def close(self) -> None:
@@ -140,12 +149,27 @@ class LocalProcessExecutor(Executor):
             child.close()
             self._workers.append(_Worker(f"worker-{self._started}", process, parent))
 
+    def _kill_overdue(self) -> None:
+        if self.job_timeout_s is None:
+            return
+        now = time.monotonic()
+        for w in self._workers:
+            if w.job is None or w.dead:
+                continue
+            if w.started_at is None:  # a fresh worker still importing: generous start-up limit
+                overdue = now - w.assigned_at > max(self.job_timeout_s, STARTUP_TIMEOUT_S)
+            else:
+                overdue = now - w.started_at > self.job_timeout_s
+            if overdue:
+                w.process.kill()  # noticed as a death by the next wait()
+
     def _assign(self, emit: EventCallback) -> None:
         for worker in self._workers:
             if worker.job is None and not worker.dead and self._queue:
                 state = self._queue.popleft()
                 worker.job = state.job
                 worker.attempt = len(state.deaths) + 1
+                worker.assigned_at, worker.started_at = time.monotonic(), None
                 worker.state = state
                 try:
                     worker.conn.send((state.job, worker.attempt))
@@ -159,6 +183,8 @@ class LocalProcessExecutor(Executor):
                 msg = worker.conn.recv()
                 if msg[0] == "event":
                     _, kind, job_id, data = msg
+                    if kind == "started":  # the time limit counts from here, not from spawn
+                        worker.started_at = time.monotonic()
                     emit(kind, job_id, {**data, "worker_name": worker.name})
                 elif msg[0] == "result":
                     self._store(msg[1], emit)

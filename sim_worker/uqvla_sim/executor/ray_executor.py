@@ -10,6 +10,7 @@ events travel back through a ``ray.util.queue.Queue``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
@@ -18,7 +19,7 @@ from uqvla_sim.jobs import EpisodeJob, JobResult, WorkerContext, run_job
 _CONTEXT: WorkerContext | None = None  # one per Ray worker process, reused across tasks
 
 
-def _ray_job(job: EpisodeJob, events: Any) -> JobResult:
+def _ray_job(job: EpisodeJob, events: Any, job_fn: Callable[..., JobResult]) -> JobResult:
     global _CONTEXT
     if _CONTEXT is None:
         _CONTEXT = WorkerContext()
@@ -28,7 +29,7 @@ def _ray_job(job: EpisodeJob, events: Any) -> JobResult:
             events.put_nowait((kind, job_id, data))
 
     # Ray does not tell a task which try it is; the parent counts "started" events instead.
-    return run_job(job, _CONTEXT, emit, attempt=1)
+    return job_fn(job, _CONTEXT, emit, 1)
 
 
 class RayExecutor(Executor):
@@ -40,6 +41,7 @@ class RayExecutor(Executor):
         max_retries: int = 1,
         cpus_per_job: float = 1.0,
         init_kwargs: dict | None = None,
+        job_fn: Callable[..., JobResult] = run_job,
     ) -> None:
         super().__init__()
         try:
@@ -60,12 +62,13 @@ class RayExecutor(Executor):
 
         self._events = Queue()
         self._remote = ray.remote(num_cpus=cpus_per_job, max_retries=max_retries)(_ray_job)
+        self._job_fn = job_fn  # must be importable on the Ray workers (a module-level function)
         self._refs: dict[Any, str] = {}
         self._results: dict[str, JobResult] = {}
         self._starts: dict[str, list[dict]] = {}
 
     def _enqueue(self, job: EpisodeJob) -> None:
-        ref = self._remote.remote(job, self._events)
+        ref = self._remote.remote(job, self._events, self._job_fn)
         self._refs[ref] = job.job_id
 
     def gather(self, on_event: EventCallback | None = None) -> dict[str, JobResult]:
