@@ -86,6 +86,12 @@ def _common(sp: argparse.ArgumentParser, *, needs_service: bool) -> None:
     sp.add_argument("--executor", default="local", choices=EXECUTORS)
     sp.add_argument("--workers", type=int, default=2)
     sp.add_argument("--ray-address", default=None)
+    sp.add_argument(
+        "--job-timeout",
+        type=float,
+        default=None,
+        help="local executor: kill (then retry once) a job running longer than this (s)",
+    )
     sp.add_argument("--execute-steps", type=int, default=10, help="actions run per chunk")
     sp.add_argument("--max-steps", type=int, default=None)
     sp.add_argument("--seed", type=int, default=0)
@@ -116,7 +122,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         if kind == "retry":
             tqdm.write(f"retrying {job_id}: {data.get('reason')}")
 
-    kwargs = {"address": args.ray_address} if args.executor == "ray" else {}
+    if args.executor == "ray":
+        kwargs = {"address": args.ray_address}
+    else:
+        kwargs = {"job_timeout_s": args.job_timeout}
     with make_executor(args.executor, args.workers, **kwargs) as executor:
         executor.submit_all(jobs)
         results = executor.gather(_progress(bar, on_event))
