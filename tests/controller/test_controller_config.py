@@ -81,3 +81,13 @@ def test_json_config_loads(tmp_path: Path) -> None:
     assert load_config(path).arms[0].strategy == "random"
     with pytest.raises(FileNotFoundError, match="config"):
         load_config(tmp_path / "missing.yaml")
+
+
+def test_uqvla_run_rejects_a_bad_config_naming_the_field(tmp_path: Path, capsys) -> None:
+    from uqvla.cli import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: x\ntarget_tasks: [a/x, a/y]\narms: [{name: r, strategy: greedy}]\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "arms.0.strategy" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

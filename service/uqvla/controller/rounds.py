@@ -312,6 +312,16 @@ def _collect(ctx: Context, m: dict, d_new: Path, run: str, r: int, seed: int) ->
     have = published_keys(d_new)
     todo = [q for q in queries if q["query_id"] not in have]
     if ctx.wait_for_operator:
+        # Machine-readable instructions for the operator's recording tool.
+        write_json(
+            partial_path(ctx.root, run, r).with_name("operator_queries.json"),
+            {
+                "service": ctx.link.address,
+                "pool_id": ctx.pool_id,
+                "dataset": str(d_new),
+                "queries": queries,
+            },
+        )
         print(
             f"service: {ctx.link.address} (record with e.g. `uqvla-sim collect --from-queries "
             f"--service {ctx.link.address} --pool-id {ctx.pool_id} --dataset {d_new}`)"

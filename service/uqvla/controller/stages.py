@@ -194,7 +194,7 @@ def evaluate(ctx: Context, ensemble_dir: Path, version: str, tag: str) -> dict:
     cfg = ctx.config
     start = time.perf_counter()
     ctx.link.serve(ensemble_dir, version)
-    ranges = cfg.init_ranges(_num_init_states(cfg))
+    ranges = cfg.init_ranges(num_init_states(cfg))
     results = ctx.workers.run(rollout_jobs(ctx, tag, ranges["eval"]), f"evaluate {tag}")
     raise_failures(results, f"evaluate {tag}")
     per_task: dict[str, list[bool]] = defaultdict(list)
@@ -213,11 +213,8 @@ def evaluate(ctx: Context, ensemble_dir: Path, version: str, tag: str) -> dict:
     return out
 
 
-def _num_init_states(cfg: ExperimentConfig) -> int:
+def num_init_states(cfg: ExperimentConfig) -> int:
+    """The smallest stored init-state pool over the target tasks (the id budget per task)."""
     from uqvla_sim.envs import get_task
 
     return min(get_task(t).num_init_states for t in cfg.target_tasks)
-
-
-def num_init_states(cfg: ExperimentConfig) -> int:
-    return _num_init_states(cfg)
