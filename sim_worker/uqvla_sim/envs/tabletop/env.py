@@ -215,15 +215,24 @@ class TabletopEnv(RobosuiteSimEnv):
             return WaypointExpert(phases, rng)
         place = draw_place_plan(rng)
         carry_z = tz + 0.13 + g
+
+        def hand_over_bottom() -> float:
+            # The tall can slips a little in the grip while lifted: place it by where its
+            # bottom really is, so it is set down gently instead of dropped (and tipped).
+            if obj == "can":
+                return float(self.robot_view().eef_pos[2] - self.bottom_z(obj))
+            return g
+
         if skill == "pick_place":
             floor_top = lambda: self.pos("bin")[2] - BIN_WALL_HEIGHT / 2 + BIN_FLOOR  # noqa: E731
             place.place_offset = rng.uniform(-0.02, 0.02, size=2)
             place.release_height = float(rng.uniform(0.01, 0.03))
-            goal, release_z = (lambda: self.pos("bin")), (lambda: floor_top() + g)
+            goal = lambda: self.pos("bin")  # noqa: E731
+            release_z = lambda: floor_top() + hand_over_bottom()  # noqa: E731
         elif skill == "place_on_plate":
             place.place_offset = rng.uniform(-0.015, 0.015, size=2)
             goal = lambda: self.pos("plate")  # noqa: E731
-            release_z = lambda: self.pos("plate")[2] + PLATE_HALF_HEIGHT + g  # noqa: E731
+            release_z = lambda: self.pos("plate")[2] + PLATE_HALF_HEIGHT + hand_over_bottom()  # noqa: E731
         elif skill == "stack":
             place.place_offset = rng.uniform(-0.003, 0.003, size=2)
             place.release_height = float(rng.uniform(0.004, 0.008))
@@ -233,9 +242,11 @@ class TabletopEnv(RobosuiteSimEnv):
         elif skill == "place_in_region":
             place.place_offset = rng.uniform(-0.012, 0.012, size=2)
             goal = lambda: REGION_CENTER  # noqa: E731
-            release_z = lambda: tz + g  # noqa: E731
+            release_z = lambda: tz + hand_over_bottom()  # noqa: E731
         else:
             raise ValueError(f"skill: unknown skill {skill!r}")
+        if obj == "can" and skill in ("place_on_plate", "place_in_region"):
+            place.release_height = float(rng.uniform(0.002, 0.008))
         held_yaw = phases[-1].yaw
         phases += place_phases(goal, release_z, carry_z, held_yaw, place, holding=self.held)
         return WaypointExpert(phases, rng)
