@@ -10,7 +10,7 @@ The ensemble is the default policy architecture (M = 2, H = 50, two 128x128 came
 random weights: compute cost is the same as a trained one. Latency clients share the server's
 process (loopback); throughput clients are separate processes, as robots would be.
 
-    .venv/bin/python bench/serving.py [--model default|small] [--device cuda] [--torch-threads 1]
+    .venv/bin/python bench/serving.py [--model default|embedded|small] [--device cuda] [--torch-threads 1]
         [--reps 30] [--calls 25] [--json out.json]
 """
 
@@ -156,9 +156,13 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument(
         "--model",
-        choices=("default", "small"),
+        choices=("default", "embedded", "small"),
         default="default",
-        help="default: the default policy (H=50, 128x128 CNN); small: narrow nets, same I/O",
+        help=(
+            "default: DefaultPolicyConfig() (H=50, CNN at 128x128); embedded: the architecture "
+            "`uqvla serve` ships (CNN at 32x32 after resizing the same 128x128 input); "
+            "small: narrow nets, same I/O"
+        ),
     )
     ap.add_argument("--reps", type=int, default=30, help="sequential calls per transport")
     ap.add_argument("--clients", type=int, default=8)
@@ -188,6 +192,10 @@ def main() -> None:
         config = DefaultPolicyConfig(
             cnn_channels=(8, 16), context_dim=32, hidden_dim=64, num_blocks=1
         )
+    if args.model == "embedded":
+        from uqvla.defaults import DEFAULT_POLICY_CONFIG
+
+        config = DEFAULT_POLICY_CONFIG
     ensemble = make_random_ensemble(2, config, seed=0)
     ensemble.members = [m.to(args.device) for m in ensemble.members]
     common = dict(

@@ -101,7 +101,10 @@ class Engine:
         self._wakeup: asyncio.Event | None = None
         self._task: asyncio.Task | None = None
         self._closing = False
-        self._expected = 1  # observations the last pass ran: the fill target of the next one
+        # fill target of the next pass: the observations of the last pass plus those that
+        # queued while it ran, i.e. how many callers are active right now
+        self._expected = 1
+        self._free_since = 0.0  # when the last pass finished (monotonic): the engine is idle since
         # one worker: the ensemble lives on one device and one pass uses all of it
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uqvla-engine")
 
@@ -192,11 +195,20 @@ class Engine:
                 await self._execute(batch)
 
     async def _wait_to_fill(self) -> None:
-        """Wait (at most max_wait_ms after the oldest arrival) until the queue holds as many
-        observations as the previous pass ran: closed-loop clients come back together, and
-        a lone client never waits for company that is not coming."""
+        """Wait until the queue holds as many observations as were active during the previous
+        pass (its own plus those that queued meanwhile), at most
+        max_wait_ms after the engine could first have started (the later of the oldest
+        arrival and the end of the previous pass).
+
+        Closed-loop clients come back together, and a lone client never waits for company
+        that is not coming. Counting from the end of the previous pass (not only from the
+        oldest arrival) matters: requests that arrived while a pass was computing would
+        otherwise go alone the moment it ends, and the clients just answered, who come back
+        a millisecond or two later, would form a second small pass; with 8 closed-loop
+        clients the passes then settle into a split (2 + 6, 4 + 4) instead of 8.
+        """
         assert self._wakeup is not None
-        fill_until = self._pending[0].enqueued + self.max_wait_s
+        fill_until = max(self._pending[0].enqueued, self._free_since) + self.max_wait_s
         target = min(self.max_batch, self._expected)
         while self._queued_obs < target and not self._closing:
             remaining = fill_until - time.monotonic()
@@ -258,7 +270,11 @@ class Engine:
                     it.future.set_exception(exc)
             return
         done = time.monotonic()
-        self._expected = len(observations)
+        # callers that queued during this pass belong to the same crowd: without them the
+        # target would lock onto a split (4 + 4 with 8 closed-loop clients: each half finds
+        # the other half already waiting and never waits for it)
+        self._expected = len(observations) + self._queued_obs
+        self._free_since = done
         compute_ms = (done - started) * 1000.0
         self._observer.on_batch(len(observations), done - started, self._queued_obs)
         offset = 0

@@ -77,8 +77,10 @@ def draw_noise(
     out = torch.empty(len(seeds), rows, chunk_len, dim)
     for n, seed in enumerate(seeds):
         g = _generator(seed, stream)
-        for r in range(rows):
-            out[n, r] = torch.randn(chunk_len, dim, generator=g)
+        for row in out[n]:
+            # straight into the (contiguous) row: the same draws as a fresh (H, Dm) randn,
+            # without a temporary and a copy per row (this loop runs in the serving hot path)
+            torch.randn(chunk_len, dim, generator=g, out=row)
     return out
 
 
