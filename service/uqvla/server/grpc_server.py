@@ -169,7 +169,9 @@ def build_server(
     """An unstarted server (add a port, then ``await server.start()``) and its health servicer."""
     limit = settings.max_request_bytes
     server = grpc.aio.server(
-        interceptors=[TokenInterceptor(settings.token)],
+        # without a token the interceptor would pass every handler through unchanged, at the
+        # price of one extra coroutine per RPC on the event loop: leave it out
+        interceptors=[TokenInterceptor(settings.token)] if settings.token else [],
         options=[
             ("grpc.max_receive_message_length", limit),
             ("grpc.max_send_message_length", limit),
