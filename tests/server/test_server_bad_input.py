@@ -156,9 +156,17 @@ def test_oversized_payload_on_both_transports(tiny_ensemble):
             stub = pb_grpc.UncertaintyServiceStub(ch)
             with pytest.raises(grpc.RpcError) as info:
                 stub.Act(big)
-            # gRPC's own limit answers before our code runs; RESOURCE_EXHAUSTED is its code
+            assert info.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+            assert info.value.details().startswith("body:")
+            assert dict(info.value.trailing_metadata())["uqvla-field"] == "body"
+            # past gRPC's own transport cap (4x the limit here) gRPC itself refuses it
+            huge = pb.ActRequest()
+            huge.CopyFrom(_good())
+            img = np.zeros((1200, 1200, 3), np.uint8)  # 4.3 MB raw
+            huge.observation.images["agentview"].CopyFrom(codec.tensor_to_pb(img))
+            with pytest.raises(grpc.RpcError) as info:
+                stub.Act(huge)
             assert info.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
-            assert "larger than max" in info.value.details()
             assert stub.Act(_good()).vfd > 0
         assert (
             httpx.post(

@@ -19,7 +19,13 @@ from grpc_health.v1._async import HealthServicer
 from grpc_reflection.v1alpha import reflection
 
 from uqvla.server.auth import check_bearer
-from uqvla.server.errors import ServiceError, as_service_error, grpc_details, row_for
+from uqvla.server.errors import (
+    PayloadTooLarge,
+    ServiceError,
+    as_service_error,
+    grpc_details,
+    row_for,
+)
 from uqvla.server.services import Services
 from uqvla.server.settings import ServerSettings
 from uqvla_client.v1 import uncertainty_pb2 as pb
@@ -78,14 +84,28 @@ class TokenInterceptor(grpc.aio.ServerInterceptor):
         )
 
 
-class UncertaintyServicer(pb_grpc.UncertaintyServiceServicer):
-    def __init__(self, services: Services) -> None:
-        self.s = services
+def transport_limit(max_request_bytes: int) -> int:
+    """gRPC's own receive cap, set above the service's limit.
 
-    async def _run(self, name: str, context, work: Callable[[], Awaitable | object]):
+    Requests between the two reach ``_run``, which answers INVALID_ARGUMENT naming ``body``
+    exactly as HTTP does; only absurd sizes (past this cap) get gRPC's RESOURCE_EXHAUSTED.
+    """
+    return max(4 * max_request_bytes, max_request_bytes + (4 << 20))
+
+
+class UncertaintyServicer(pb_grpc.UncertaintyServiceServicer):
+    def __init__(self, services: Services, max_request_bytes: int) -> None:
+        self.s = services
+        self._max_request_bytes = max_request_bytes
+
+    async def _run(self, name: str, context, work: Callable[[], Awaitable | object], request=None):
         start = time.perf_counter()
         code = "OK"
         try:
+            if request is not None and request.ByteSize() > self._max_request_bytes:
+                raise PayloadTooLarge(
+                    f"body exceeds the {self._max_request_bytes}-byte limit", field="body"
+                )
             result = work()
             if isinstance(result, Awaitable):
                 result = await result
@@ -104,18 +124,22 @@ class UncertaintyServicer(pb_grpc.UncertaintyServiceServicer):
         return context.time_remaining()
 
     async def Act(self, request, context):
-        return await self._run("Act", context, lambda: self.s.act(request, self._deadline(context)))
+        return await self._run(
+            "Act", context, lambda: self.s.act(request, self._deadline(context)), request
+        )
 
     async def ScoreVFD(self, request, context):
         return await self._run(
-            "ScoreVFD", context, lambda: self.s.score(request, self._deadline(context))
+            "ScoreVFD", context, lambda: self.s.score(request, self._deadline(context)), request
         )
 
     async def GetModelInfo(self, request, context):
         return await self._run("GetModelInfo", context, lambda: self.s.model_info(request))
 
     async def RegisterPool(self, request, context):
-        return await self._run("RegisterPool", context, lambda: self.s.register_pool(request))
+        return await self._run(
+            "RegisterPool", context, lambda: self.s.register_pool(request), request
+        )
 
     async def GetPool(self, request, context):
         return await self._run("GetPool", context, lambda: self.s.get_pool(request))
@@ -167,7 +191,7 @@ def build_server(
     services: Services, settings: ServerSettings
 ) -> tuple[grpc.aio.Server, HealthServicer]:
     """An unstarted server (add a port, then ``await server.start()``) and its health servicer."""
-    limit = settings.max_request_bytes
+    limit = transport_limit(settings.max_request_bytes)
     server = grpc.aio.server(
         # without a token the interceptor would pass every handler through unchanged, at the
         # price of one extra coroutine per RPC on the event loop: leave it out
@@ -178,7 +202,9 @@ def build_server(
             ("grpc.so_reuseport", 0),
         ],
     )
-    pb_grpc.add_UncertaintyServiceServicer_to_server(UncertaintyServicer(services), server)
+    pb_grpc.add_UncertaintyServiceServicer_to_server(
+        UncertaintyServicer(services, settings.max_request_bytes), server
+    )
     health = HealthServicer()
     health_pb2_grpc.add_HealthServicer_to_server(health, server)
     reflection.enable_server_reflection(
