@@ -164,3 +164,21 @@ def test_watch_scores_grpc_and_sse(http, stub, server):
             ("decision", 1, resp[1].vfd),
             ("episode_closed", 0, 0.0),
         ]
+
+
+def test_ids_with_slashes_route_over_http(http, stub):
+    """Task ids look like "tabletop/lift_red_cube": path parameters must keep their slashes."""
+    task, episode = "tabletop/lift_red_cube", "tabletop/lift_red_cube/ep-3"
+    r = http.put(
+        "/v1/thresholds/" + task, json={"threshold": 1e12, "window": 1}, headers=auth_headers()
+    )
+    assert r.status_code == 200 and r.json()["task_id"] == task
+    _run_episode(stub, http, episode, task, 2)
+    got = http.get("/v1/episodes/" + episode)
+    assert got.status_code == 200 and got.json()["task_id"] == task
+    assert len(got.json()["decisions"]) == 2
+    closed = http.post(
+        f"/v1/episodes/{episode}/close", json={"success": True}, headers=auth_headers()
+    )
+    assert closed.status_code == 200 and closed.json()["status"] == "closed"
+    assert stub.GetEpisode(pb.EpisodeRequest(episode_id=episode)).status == "closed"

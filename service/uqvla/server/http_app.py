@@ -231,7 +231,7 @@ def create_app(services: Services, settings: ServerSettings) -> FastAPI:
     async def list_pools() -> Response:
         return _reply(s.list_pools())
 
-    @route("GET", "/v1/pools/{pool_id}", None, pb.PoolInfo, "One pool")
+    @route("GET", "/v1/pools/{pool_id:path}", None, pb.PoolInfo, "One pool")
     async def get_pool(pool_id: str) -> Response:
         return _reply(s.get_pool(pb.GetPoolRequest(pool_id=pool_id)))
 
@@ -255,7 +255,7 @@ def create_app(services: Services, settings: ServerSettings) -> FastAPI:
 
     @route(
         "POST",
-        "/v1/queries/{query_id}/recorded",
+        "/v1/queries/{query_id:path}/recorded",
         pb.MarkQueryRecordedRequest,
         pb.Query,
         "Mark a query recorded",
@@ -285,13 +285,15 @@ def create_app(services: Services, settings: ServerSettings) -> FastAPI:
             )
         )
 
-    @route("GET", "/v1/episodes/{episode_id}", None, pb.Episode, "One episode with its decisions")
+    @route(
+        "GET", "/v1/episodes/{episode_id:path}", None, pb.Episode, "One episode with its decisions"
+    )
     async def get_episode(episode_id: str) -> Response:
         return _reply(s.get_episode(pb.EpisodeRequest(episode_id=episode_id)))
 
     @route(
         "POST",
-        "/v1/episodes/{episode_id}/close",
+        "/v1/episodes/{episode_id:path}/close",
         pb.CloseEpisodeRequest,
         pb.Episode,
         "Close an episode with its outcome",
@@ -317,7 +319,7 @@ def create_app(services: Services, settings: ServerSettings) -> FastAPI:
 
     @route(
         "PUT",
-        "/v1/thresholds/{task_id}",
+        "/v1/thresholds/{task_id:path}",
         pb.SetThresholdRequest,
         pb.Threshold,
         "Set a task's threshold",
