@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import Failure
+from clients_support import Failure
 
 from uqvla_client.cli import load_npz_observation, main
 

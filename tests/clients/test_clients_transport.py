@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import Failure
+from clients_support import Failure
 
 from uqvla_client import (
     AsyncGrpcClient,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import PrefixCounter, make_observations
+from lerobot_support import PrefixCounter, make_observations
 
 from uqvla.policies.lerobot.reference import reference_vfd
 from uqvla.uncertainty.batched import draw_noise, sample_actions, score_batch

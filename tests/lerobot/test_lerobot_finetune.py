@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import make_observations
+from lerobot_support import make_observations
 from safetensors.torch import load_file
 
 from uqvla.ensemble import load_ensemble

@@ -6,7 +6,7 @@ import math
 
 import pytest
 import torch
-from conftest import PrefixCounter, make_observations
+from lerobot_support import PrefixCounter, make_observations
 
 from uqvla.policies.lerobot.prefix_stats import language_perplexity, mean_token_entropy
 

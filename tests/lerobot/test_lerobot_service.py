@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import make_observations
+from lerobot_support import make_observations
 
 import uqvla.policies.lerobot  # noqa: F401  (registers the "lerobot.smolvla" member kind)
 from uqvla.ensemble import load_ensemble, save_ensemble

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import PrefixCounter, make_observations
 from lerobot.policies.common.vla_utils import make_att_2d_masks
+from lerobot_support import PrefixCounter, make_observations
 
 from uqvla.flow import euler_integrate, from_lerobot_time
 from uqvla.policies.base import ObservationError

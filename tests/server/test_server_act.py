@@ -5,9 +5,9 @@ from __future__ import annotations
 import grpc
 import numpy as np
 import pytest
-from conftest import act_request, make_obs
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+from server_support import act_request, make_obs
 
 from uqvla_client import codec
 from uqvla_client.v1 import uncertainty_pb2 as pb

@@ -9,7 +9,7 @@ import grpc
 import httpx
 import numpy as np
 import pytest
-from conftest import TOKEN, act_request, auth_headers, auth_md, make_obs, tiny_settings
+from server_support import TOKEN, act_request, auth_headers, auth_md, make_obs, tiny_settings
 
 from uqvla.server.launch import serve_in_thread
 from uqvla_client import codec

@@ -9,7 +9,7 @@ import grpc
 import httpx
 import numpy as np
 import pytest
-from conftest import act_request, make_obs, tiny_settings
+from server_support import act_request, make_obs, tiny_settings
 
 from uqvla.server.launch import serve_in_thread
 from uqvla_client import codec

@@ -10,8 +10,8 @@ import grpc
 import httpx
 import numpy as np
 import pytest
-from conftest import act_request, make_obs, tiny_settings
 from pydantic import ValidationError
+from server_support import act_request, make_obs, tiny_settings
 
 from uqvla.cli import build_parser, settings_from_args
 from uqvla.server.engine import Engine, ScoreOptions

@@ -8,7 +8,7 @@ import threading
 import grpc
 import numpy as np
 import pytest
-from conftest import act_request, auth_headers, auth_md, make_obs
+from server_support import act_request, auth_headers, auth_md, make_obs
 
 from uqvla.metrics import calibrate_threshold, windowed_scores
 from uqvla_client import codec

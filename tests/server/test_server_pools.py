@@ -5,7 +5,7 @@ from __future__ import annotations
 import grpc
 import numpy as np
 import pytest
-from conftest import act_request, auth_headers, auth_md, make_obs, tiny_settings
+from server_support import act_request, auth_headers, auth_md, make_obs, tiny_settings
 
 from uqvla.acquisition import select
 from uqvla.server.launch import serve_in_thread

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import TOKEN, make_obs
+from server_support import TOKEN, make_obs
 
 from uqvla_client import ServiceError, connect
 
