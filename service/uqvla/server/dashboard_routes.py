@@ -38,12 +38,11 @@ when the app is built.
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import math
 import re
-import struct
 import threading
-import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,7 +55,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from uqvla.server.errors import InvalidArgument, NotFound
-from uqvla.server.services import NOISE_MODES, Services
+from uqvla.server.services import NOISE_MODES, Services, score_cache_key
 from uqvla_client.codec import tensor_from_pb
 from uqvla_client.v1 import uncertainty_pb2 as pb
 
@@ -79,36 +78,23 @@ class DashboardSettings(BaseSettings):
     camera: str = Field("agentview", description="camera shown for candidates and queries")
 
 
-# ---- PNG (a tiny encoder so the service needs no imaging library) -----------------------
+# ---- PNG -----------------------------------------------------------------------------------
 
 
 def encode_png(image: np.ndarray) -> bytes:
-    """uint8 (H, W, 3) or (H, W) -> PNG bytes (8-bit RGB / grey, no filtering)."""
+    """uint8 (H, W, 3) or (H, W) -> PNG bytes (Pillow, already required by matplotlib)."""
+    from PIL import Image
+
     arr = np.ascontiguousarray(image)
     if arr.dtype != np.uint8:
         raise InvalidArgument(f"image dtype must be uint8, got {arr.dtype}", field="image")
     if arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[:, :, 0]
-    if arr.ndim == 2:
-        color_type = 0
-    elif arr.ndim == 3 and arr.shape[2] == 3:
-        color_type = 2
-    else:
+    if not (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 3)):
         raise InvalidArgument(f"image must be HxW or HxWx3, got {arr.shape}", field="image")
-    h, w = arr.shape[:2]
-    rows = arr.reshape(h, -1)
-    raw = np.concatenate([np.zeros((h, 1), np.uint8), rows], axis=1).tobytes()  # filter 0
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
-
-    header = struct.pack(">IIBBBBB", w, h, 8, color_type, 0, 0, 0)
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(raw, 6))
-        + chunk(b"IEND", b"")
-    )
+    out = io.BytesIO()
+    Image.fromarray(arr).save(out, format="PNG", compress_level=6)
+    return out.getvalue()
 
 
 def thumbnail_stride(shape: tuple[int, ...], num_images: int) -> int:
@@ -267,9 +253,8 @@ def options_key(services: Services, num_samples: int, num_steps: int, noise_mode
         raise InvalidArgument(f"must be one of {NOISE_MODES}", field="noise_mode")
     if num_samples < 0 or num_steps < 0 or seed < 0:
         raise InvalidArgument("num_samples, num_steps and seed must be >= 0", field="options")
-    return (
-        f"B{num_samples or s.num_samples}-N{num_steps or s.num_steps}-"
-        f"{noise_mode or s.noise_mode}-seed{seed}"
+    return score_cache_key(
+        num_samples or s.num_samples, num_steps or s.num_steps, noise_mode or s.noise_mode, seed
     )
 
 

@@ -32,6 +32,13 @@ log = logging.getLogger("uqvla.server.services")
 NOISE_MODES = ("two_way", "one_way", "shared")
 STRATEGIES = ("save", "save_uniform", "random", "diversity")
 SEED_MOD = 2**63
+
+
+def score_cache_key(num_samples: int, num_steps: int, noise_mode: str, seed_base: int) -> str:
+    """Everything besides ensemble version and estimator that changes a cached pool score."""
+    return f"B{num_samples}-N{num_steps}-{noise_mode}-seed{seed_base}"
+
+
 EMBED_SIDE = 8  # diversity embeddings: each camera average-pooled to 8x8x3
 
 
@@ -424,7 +431,7 @@ class Services:
         options = self._options(req.options, [estimator])
         base = int(req.options.seed) if (req.options.has_seed or req.options.seed) else 0
         version = self.models.require().version
-        key = f"B{options.num_samples}-N{options.num_steps}-{options.noise_mode}-seed{base}"
+        key = score_cache_key(options.num_samples, options.num_steps, options.noise_mode, base)
         have = self.store.cached_scores(req.pool_id, version, key, estimator)
         missing = [(i, c) for i, c in enumerate(candidates) if c.candidate_id not in have]
         if not missing:
