@@ -121,7 +121,14 @@ def save_ensemble(members: Sequence[FlowPolicy], path: str | os.PathLike, versio
         kind = member.spec.kind
         _resolve(kind, _SAVERS)(member, root / f"member_{i}")
         entries.append({"kind": kind, "path": f"member_{i}"})
-    text = json.dumps({"version": version, "members": entries}, indent=2) + "\n"
+    write_manifest(root, version, entries)
+
+
+def write_manifest(path: str | os.PathLike, version: str, entries: Sequence[dict]) -> None:
+    """Write ``<path>/ensemble.json`` atomically (temp file + rename): call it after the
+    members it names are complete on disk."""
+    root = Path(path)
+    text = json.dumps({"version": version, "members": list(entries)}, indent=2) + "\n"
     fd, tmp = tempfile.mkstemp(dir=root, prefix=".ensemble-", suffix=".json")
     with os.fdopen(fd, "w") as f:
         f.write(text)

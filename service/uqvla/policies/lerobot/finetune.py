@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -28,6 +26,7 @@ import torch
 from torch.utils.data import default_collate
 from tqdm.auto import tqdm
 
+from uqvla.ensemble import write_manifest
 from uqvla.policies.lerobot.checkpoint import load_smolvla_checkpoint, save_smolvla_checkpoint
 from uqvla.policies.lerobot.member import KIND
 from uqvla.training.sampler import ReplayMixtureSampler
@@ -177,9 +176,5 @@ def finetune_smolvla_ensemble(
         history["loss"].append(h["loss"])
         history["lr"].append(h["lr"])
         new_entries.append({"kind": KIND, "path": f"member_{i}"})
-    text = json.dumps({"version": version, "members": new_entries}, indent=2) + "\n"
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".ensemble-", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, out / "ensemble.json")
+    write_manifest(out, version, new_entries)
     return history
