@@ -59,6 +59,22 @@ def load_npz_observation(path: str, instruction: str | None = None) -> Observati
         )
 
 
+def save_npz_observation(file: Any, obs: Observation) -> None:
+    """Write ``obs`` in the format ``load_npz_observation`` reads (``file``: path or binary file)."""
+    arrays: dict[str, np.ndarray] = {
+        "state": np.asarray(obs.state, np.float32),
+        "instruction": np.array(obs.instruction),
+        "task_id": np.array(obs.task_id),
+        "episode_id": np.array(obs.episode_id),
+        "step": np.array(obs.step, np.int64),
+    }
+    if obs.features is not None:
+        arrays["features"] = np.asarray(obs.features, np.float32)
+    for cam, img in obs.images.items():
+        arrays[IMAGE_PREFIX + cam] = np.asarray(img, np.uint8)
+    np.savez(file, **arrays)
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()

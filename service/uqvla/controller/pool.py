@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
-
+from uqvla_client.cli import load_npz_observation, save_npz_observation
 from uqvla_client.types import Observation
 from uqvla_sim.jobs import EpisodeJob, JobResult, WorkerContext, run_job, worker_name
 from uqvla_sim.runner import RunnerConfig, safe_id
@@ -63,28 +62,16 @@ def controller_job(job: EpisodeJob, ctx: WorkerContext, emit=None, attempt: int 
 
 
 def save_observation(path: Path, obs: Observation, instruction: str) -> None:
-    arrays = {"state": np.asarray(obs.state, np.float32), "instruction": np.array(instruction)}
-    if obs.features is not None:
-        arrays["features"] = np.asarray(obs.features, np.float32)
-    for cam, img in obs.images.items():
-        arrays[f"image.{cam}"] = np.asarray(img, np.uint8)
+    """Atomically store a rendered candidate in the client CLI's ``.npz`` observation format."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".render-", suffix=".npz")
     with os.fdopen(fd, "wb") as f:
-        np.savez(f, **arrays)
+        save_npz_observation(f, replace(obs, instruction=instruction))
     os.replace(tmp, path)
 
 
 def load_observation(path: Path, task_id: str) -> Observation:
-    with np.load(path) as z:
-        images = {k[len("image.") :]: z[k] for k in z.files if k.startswith("image.")}
-        return Observation(
-            state=z["state"],
-            instruction=str(z["instruction"]),
-            images=images,
-            features=z["features"] if "features" in z.files else None,
-            task_id=task_id,
-        )
+    return replace(load_npz_observation(str(path)), task_id=task_id)
 
 
 def pool_candidates(task_ids: list[str], init_ids: range) -> list[Candidate]:
