@@ -46,7 +46,11 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out) if args.out else Path("runs") / config.name
     run_experiment(
-        config, out, wait_for_operator=args.wait_for_operator, operator_poll_s=args.poll_s
+        config,
+        out,
+        wait_for_operator=args.wait_for_operator,
+        operator_poll_s=args.poll_s,
+        keep_serving=args.keep_serving,
     )
     return 0
 
