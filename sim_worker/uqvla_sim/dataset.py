@@ -55,6 +55,9 @@ ACTION_KEY = "action"
 EPISODE_COLUMNS = ("demo_id", "query_id", "task_id", "success")
 # Parquet shards LeRobot never reopens for writing on resume: safe to share by hard link.
 _IMMUTABLE_DIRS = ("data", "meta/episodes")
+# Demonstrations store images, never videos; naming pyav skips probing torchcodec, whose
+# missing FFmpeg libraries otherwise log a page of tracebacks per dataset opened.
+IMAGE_ONLY_BACKEND = "pyav"
 _KEEP_VERSIONS = 2
 
 
@@ -205,11 +208,18 @@ class DemonstrationWriter:
         features = demos[0].lerobot_features()
         if current is None:
             dataset = LeRobotDataset.create(
-                self.repo_id, self.fps, features, root=staging, use_videos=False
+                self.repo_id,
+                self.fps,
+                features,
+                root=staging,
+                use_videos=False,
+                video_backend=IMAGE_ONLY_BACKEND,
             )
         else:
             linked = _clone_version(current, staging)
-            dataset = LeRobotDataset.resume(self.repo_id, root=staging)
+            dataset = LeRobotDataset.resume(
+                self.repo_id, root=staging, video_backend=IMAGE_ONLY_BACKEND
+            )
         _check_layout(dataset.meta.features, features, self.fps, dataset.meta.fps)
         new_ids: dict[str, int] = {}
         for offset, demo in enumerate(demos):
@@ -282,7 +292,7 @@ def open_demonstrations(root: str | Path, repo_id: str = DEFAULT_REPO_ID):
     """Open a published demonstrations dataset read-only (a local folder, never the hub)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    return LeRobotDataset(repo_id, root=Path(root))
+    return LeRobotDataset(repo_id, root=Path(root), video_backend=IMAGE_ONLY_BACKEND)
 
 
 def episode_metadata(root: str | Path) -> list[dict]:

@@ -180,6 +180,7 @@ def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobRes
             query_index=job.query_index,
             demo_id=job.job_id,  # idempotency key: a retried job never adds a second episode
             on_step=lambda s: emit("step", job.job_id, {"step": s}) if s % 20 == 0 else None,
+            render=job.runner.render,
         )
         if demo.success:
             break

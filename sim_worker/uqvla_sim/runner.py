@@ -65,6 +65,9 @@ class RunnerConfig:
     num_steps: int | None = None
     instruction: str | None = None  # e.g. a paraphrase; None = the env's instruction
     render_every_step: bool = False  # only for the benchmark's baseline: render at every step
+    # False: observations carry state + object features + language only, never camera images
+    # (for low-dim policies, whose demos and rollouts then skip the renderer entirely).
+    render: bool = True
     act_timeout_s: float | None = None
     retry: ServiceRetry = field(default_factory=ServiceRetry)
 
@@ -211,7 +214,7 @@ def run_policy_episode(
     success = False
     while step < max_steps and not success:
         t0 = time.perf_counter()
-        obs = _observation(env, record, step, config.instruction)
+        obs = _observation(env, record, step, config.instruction, config.render)
         t1 = time.perf_counter()
         result = call_service(
             lambda obs=obs, k=len(record.decisions): client.act(
@@ -291,6 +294,7 @@ def collect_demonstration(
     query_index: int = -1,
     demo_id: str = "",
     on_step: Callable[[int], None] | None = None,
+    render: bool = True,
 ) -> tuple[Demonstration, EpisodeRecord]:
     """Let the scripted expert act for one episode, recording every (observation, action)."""
     task = env.task
@@ -310,7 +314,7 @@ def collect_demonstration(
     step = 0
     while step < max_steps and not success:
         t0 = time.perf_counter()
-        obs = env.observe(render=True)
+        obs = env.observe(render=render)
         t1 = time.perf_counter()
         action = np.asarray(env.expert_action(), dtype=np.float32)
         if first is None:
@@ -340,8 +344,10 @@ def collect_demonstration(
     return demo, record
 
 
-def _observation(env: SimEnv, record: EpisodeRecord, step: int, instruction: str | None):
-    obs: Observation = env.observe(render=True)
+def _observation(
+    env: SimEnv, record: EpisodeRecord, step: int, instruction: str | None, render: bool = True
+):
+    obs: Observation = env.observe(render=render)
     obs.task_id = record.task_id
     obs.episode_id = record.episode_id
     obs.step = step

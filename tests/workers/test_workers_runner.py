@@ -180,3 +180,22 @@ def test_collect_job_answers_a_save_query_on_the_service(service, env, tmp_path)
     assert row["query_id"] == query["query_id"] and row["task_id"] == query["task_id"]
     ds = open_demonstrations(tmp_path / "demos")
     assert int(ds[0]["init_state_id"]) == int(query["init_state_id"])
+
+
+def test_low_dim_demonstration_never_renders_and_stores_no_images(env, tmp_path) -> None:
+    counted = RenderCounter(env)
+    demo, rec = collect_demonstration(
+        counted, init_state_id=2, expert_seed=5, max_steps=6, render=False
+    )
+    assert counted.renders == 0 and rec.render_s < rec.physics_s
+    assert len(demo) == 6 and not demo.images
+    with_images, _ = collect_demonstration(env, init_state_id=2, expert_seed=5, max_steps=6)
+    # Rendering does not change what the expert does or the low-dim part of the record.
+    np.testing.assert_array_equal(np.stack(demo.actions), np.stack(with_images.actions))
+    np.testing.assert_array_equal(np.stack(demo.states), np.stack(with_images.states))
+    root = tmp_path / "demos"
+    DemonstrationWriter(root).append(demo)
+    ds = open_demonstrations(root)
+    assert len(ds) == 6
+    assert not [k for k in ds.meta.features if k.startswith("observation.images.")]
+    np.testing.assert_array_equal(ds[3]["action"].numpy(), demo.actions[3])

@@ -40,6 +40,11 @@ class Context:
     def pool_dir(self) -> Path:
         return self.root / "pool"
 
+    @property
+    def render(self) -> bool:
+        """Cameras are rendered only for a policy that reads them (low-dim: never)."""
+        return bool(self.config.policy.cameras)
+
     def instruction(self, task_id: str) -> str | None:
         """Language variation: the paraphrase named by evaluation.paraphrase (None = the env's)."""
         k = self.config.evaluation.paraphrase
@@ -142,7 +147,7 @@ def demo_jobs(
             service=service if query_id else "",
             token=cfg.service.token,
             camera_size=cfg.executor.camera_size,
-            runner=RunnerConfig(instruction=ctx.instruction(task)),
+            runner=RunnerConfig(instruction=ctx.instruction(task), render=ctx.render),
             expert_seed=seed,
             expert_attempts=cfg.expert_attempts,
             dataset_root=str(root),
@@ -182,6 +187,7 @@ def rollout_jobs(
                 seed=stable_seed("rollout", mode, task, init),
                 estimators=tuple(e for e in estimators if e != "vfd"),
                 instruction=ctx.instruction(task),
+                render=ctx.render,
             ),
         )
         for task in cfg.target_tasks
