@@ -159,3 +159,21 @@ def test_report_regenerates_identically(folder: Path) -> None:
 def test_report_refuses_a_non_experiment_folder(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="config.json"):
         write_reports(tmp_path)
+
+
+def test_publish_copies_a_self_contained_report(folder: Path, tmp_path_factory) -> None:
+    import re
+
+    from uqvla.cli import main
+
+    dest = tmp_path_factory.mktemp("docs") / "study"
+    assert main(["report", str(folder), "--publish", str(dest)]) == 0
+    text = (dest / "report.md").read_text()
+    assert text == (folder / "report.md").read_text()
+    assert (dest / "report.json").read_text() == (folder / "report.json").read_text()
+    assert (dest / "config.json").read_text() == (folder / "config.json").read_text()
+    links = re.findall(r"\]\((plots/[^)]+\.png)\)", text)
+    assert len(links) == 3
+    for link in links:  # every image the Markdown shows is there, byte for byte
+        assert (dest / link).read_bytes() == (folder / link).read_bytes()
+    assert not (dest / "runs").exists()  # manifests and datasets stay in the run folder

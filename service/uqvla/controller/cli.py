@@ -28,6 +28,11 @@ def add_subcommands(sub: argparse._SubParsersAction, commands: dict) -> None:
         "report", help="regenerate report.md / report.json / plots from a run folder"
     )
     r.add_argument("run_dir")
+    r.add_argument(
+        "--publish",
+        metavar="DIR",
+        help="also copy report.md/.json, config.json and plots/ into DIR (e.g. docs/study_small)",
+    )
     commands["run"] = _run
     commands["report"] = _report
 
@@ -56,7 +61,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from uqvla.controller.reports import write_reports
+    from uqvla.controller.reports import publish_reports, write_reports
 
     print(write_reports(args.run_dir))
+    if args.publish:
+        print(publish_reports(args.run_dir, args.publish))
     return 0

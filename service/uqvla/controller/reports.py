@@ -369,3 +369,24 @@ def write_reports(root: str | Path) -> Path:
     write_json(root / "report.json", report)
     write_text(root / "report.md", _markdown(report))
     return root / "report.md"
+
+
+PUBLISHED_FILES = ("report.md", "report.json", "config.json")
+
+
+def publish_reports(root: str | Path, dest: str | Path) -> Path:
+    """Regenerate the reports, then copy them (Markdown, JSON, the config, plots) into ``dest``.
+
+    ``dest`` is what gets committed (e.g. docs/study_small/): the Markdown's relative plot links
+    resolve there too, and the manifests and datasets stay in the run folder.
+    """
+    import shutil
+
+    root, dest = Path(root), Path(dest)
+    write_reports(root)
+    (dest / "plots").mkdir(parents=True, exist_ok=True)
+    for name in PUBLISHED_FILES:
+        shutil.copyfile(root / name, dest / name)
+    for png in sorted((root / "plots").glob("*.png")):
+        shutil.copyfile(png, dest / "plots" / png.name)
+    return dest / "report.md"
