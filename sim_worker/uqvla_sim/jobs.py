@@ -12,6 +12,7 @@ import socket
 import time
 import traceback
 import uuid
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,9 @@ from uqvla_sim.runner import (
 )
 
 EventSink = Callable[[str, str, dict], None]  # (kind, job_id, data)
+# A cached robosuite env with its offscreen renderer holds ~0.5 GB; a worker that has seen
+# every task of a suite would otherwise keep them all (12 envs measured at 5.8 GB per worker).
+MAX_CACHED_ENVS = 6
 
 
 @dataclass(frozen=True)
@@ -86,20 +90,30 @@ def worker_name() -> str:
 class WorkerContext:
     """Per-worker caches: environments by task and camera size, clients by address."""
 
-    def __init__(self, make_env: Callable[..., Any] | None = None) -> None:
+    def __init__(
+        self, make_env: Callable[..., Any] | None = None, max_envs: int = MAX_CACHED_ENVS
+    ) -> None:
+        if max_envs < 1:
+            raise ValueError("max_envs: must be >= 1")
         self._make_env = make_env  # None: uqvla_sim.envs.make_env (imported lazily)
-        self._envs: dict[tuple, Any] = {}
+        self.max_envs = max_envs
+        self._envs: OrderedDict[tuple, Any] = OrderedDict()  # least recently used first
         self._clients: dict[tuple, Any] = {}
 
     def env(self, job: EpisodeJob):
         key = (job.task_id, job.camera_size, job.env_kwargs)
-        if key not in self._envs:
-            make_env = self._make_env
-            if make_env is None:
-                from uqvla_sim.envs import make_env  # robosuite is imported only in workers
-            self._envs[key] = make_env(
-                job.task_id, camera_size=job.camera_size, render=True, **dict(job.env_kwargs)
-            )
+        if key in self._envs:
+            self._envs.move_to_end(key)
+            return self._envs[key]
+        while len(self._envs) >= self.max_envs:
+            _, oldest = self._envs.popitem(last=False)
+            oldest.close()
+        make_env = self._make_env
+        if make_env is None:
+            from uqvla_sim.envs import make_env  # robosuite is imported only in workers
+        self._envs[key] = make_env(
+            job.task_id, camera_size=job.camera_size, render=True, **dict(job.env_kwargs)
+        )
         return self._envs[key]
 
     def client(self, job: EpisodeJob):

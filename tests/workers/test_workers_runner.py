@@ -199,3 +199,37 @@ def test_low_dim_demonstration_never_renders_and_stores_no_images(env, tmp_path)
     assert len(ds) == 6
     assert not [k for k in ds.meta.features if k.startswith("observation.images.")]
     np.testing.assert_array_equal(ds[3]["action"].numpy(), demo.actions[3])
+
+
+def test_worker_env_cache_closes_the_least_recently_used_env() -> None:
+    made, closed = [], []
+
+    class FakeEnv:
+        def __init__(self, task_id: str) -> None:
+            self.task_id = task_id
+
+        def close(self) -> None:
+            closed.append(self.task_id)
+
+    def make_env(task_id, **kw):
+        made.append(task_id)
+        return FakeEnv(task_id)
+
+    ctx = WorkerContext(make_env=make_env, max_envs=2)
+
+    def job(task):
+        return EpisodeJob(
+            job_id=f"j-{task}", mode="collect", task_id=task, init_state_id=0, dataset_root="d"
+        )
+
+    a = ctx.env(job("a"))
+    ctx.env(job("b"))
+    assert ctx.env(job("a")) is a  # a cache hit, and "a" is now the most recently used
+    ctx.env(job("c"))  # evicts "b", the least recently used
+    assert made == ["a", "b", "c"] and closed == ["b"]
+    ctx.env(job("b"))  # rebuilt on demand; evicts "a"
+    assert made == ["a", "b", "c", "b"] and closed == ["b", "a"]
+    ctx.close()
+    assert sorted(closed) == ["a", "b", "b", "c"]
+    with pytest.raises(ValueError, match="max_envs"):
+        WorkerContext(max_envs=0)
