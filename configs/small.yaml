@@ -34,6 +34,8 @@ members: 2
 seeds: [0, 1]
 calibration_estimators: [vfd, gu, action_l2, ace, decu]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
+# threads: 2 is what the published run used; on a CPU shared with other work 1 is faster
+# (docs/benchmarks.md, Controller). Changing it changes config.json, i.e. starts a new study.
 training: {pretrain_steps: 8000, finetune_steps: 800, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 2}
 evaluation: {rollouts_per_task: 8, execute_steps: 8}
 failure: {calibration_rollouts_per_task: 8, test_rollouts_per_task: 8}
