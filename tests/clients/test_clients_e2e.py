@@ -15,9 +15,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
+from tiny_support import TINY
 
 from uqvla.ensemble import make_random_ensemble, save_ensemble
-from uqvla.policies.default import DefaultPolicyConfig
 from uqvla.server.launch import serve_in_thread
 from uqvla.server.settings import ServerSettings
 from uqvla_client import (
@@ -34,16 +34,6 @@ from uqvla_client.retry import NO_RETRY
 
 TOKEN = "client-e2e-token"
 CAMERAS = ("agentview", "wrist")
-TINY = DefaultPolicyConfig(
-    chunk_len=4,
-    image_size=(16, 16),
-    cnn_channels=(8, 8),
-    context_dim=16,
-    hidden_dim=32,
-    num_blocks=1,
-    time_embed_dim=16,
-    vocab_size=256,
-)
 FAST = RetryPolicy(max_attempts=4, initial_backoff=0.02, max_backoff=0.1)
 
 

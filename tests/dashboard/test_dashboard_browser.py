@@ -19,9 +19,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from tiny_support import TINY
 
 from uqvla.ensemble import make_random_ensemble, save_ensemble
-from uqvla.policies.default import DefaultPolicyConfig
 from uqvla.server.launch import ServerHandle, serve_in_thread
 from uqvla.server.settings import ServerSettings
 from uqvla_client import codec
@@ -54,16 +54,6 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-TINY = DefaultPolicyConfig(
-    chunk_len=4,
-    image_size=(16, 16),
-    cnn_channels=(8, 8),
-    context_dim=16,
-    hidden_dim=32,
-    num_blocks=1,
-    time_embed_dim=16,
-    vocab_size=256,
-)
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 

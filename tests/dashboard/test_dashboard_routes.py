@@ -10,9 +10,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from tiny_support import TINY
 
 from uqvla.ensemble import make_random_ensemble
-from uqvla.policies.default import DefaultPolicyConfig
 from uqvla.server.dashboard_routes import (
     MANIFEST_FORMAT,
     DashboardSettings,
@@ -30,16 +30,6 @@ from uqvla_client.v1 import uncertainty_pb2 as pb
 
 TOKEN = "dash-token"
 TASKS = ("bowl", "drawer", "mug")
-TINY = DefaultPolicyConfig(
-    chunk_len=4,
-    image_size=(16, 16),
-    cnn_channels=(8, 8),
-    context_dim=16,
-    hidden_dim=32,
-    num_blocks=1,
-    time_embed_dim=16,
-    vocab_size=256,
-)
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 

@@ -9,9 +9,9 @@ import grpc
 import httpx
 import numpy as np
 import pytest
+from tiny_support import TINY
 
 from uqvla.ensemble import make_random_ensemble, save_ensemble
-from uqvla.policies.default import DefaultPolicyConfig
 from uqvla.server.launch import ServerHandle, serve_in_thread
 from uqvla.server.settings import ServerSettings
 from uqvla_client import codec
@@ -21,16 +21,6 @@ from uqvla_client.v1 import uncertainty_pb2_grpc as pb_grpc
 
 TOKEN = "test-token"
 CAMERAS = ("agentview", "wrist")
-TINY = DefaultPolicyConfig(
-    chunk_len=4,
-    image_size=(16, 16),
-    cnn_channels=(8, 8),
-    context_dim=16,
-    hidden_dim=32,
-    num_blocks=1,
-    time_embed_dim=16,
-    vocab_size=256,
-)
 
 
 def tiny_settings(**overrides) -> ServerSettings:

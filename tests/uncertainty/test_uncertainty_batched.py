@@ -29,16 +29,6 @@ from uqvla_client.types import Observation
 H, D, STATE = 4, 3, 5
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # On a busy 2-core box intra-op threads oversubscribe the CPU and these small tensor
-    # ops run ~20x slower; one thread is the fast setting. Restored after the module.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 class MLPPolicy(nn.Module):
     """v(x, s | o) = MLP([x, s, tanh(W state)]); env actions = 2 x + 1 (sliced to D)."""
 

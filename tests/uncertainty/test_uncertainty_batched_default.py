@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 import torch
+from tiny_support import COMPLETE
 
 from uqvla.ensemble import make_random_ensemble
 from uqvla.flow import euler_integrate
@@ -16,27 +17,7 @@ from uqvla.uncertainty import ESTIMATORS, sample_actions, score_batch, vfd
 from uqvla.uncertainty.batched import draw_noise
 from uqvla_client.types import Observation
 
-# Small but complete: both cameras, language, state, object features, padded action dims.
-CONFIG = DefaultPolicyConfig(
-    chunk_len=10,
-    action_dim=7,
-    model_action_dim=9,
-    image_size=(32, 32),
-    feature_dim=4,
-    cnn_channels=(8, 16),
-    hidden_dim=64,
-    context_dim=32,
-)
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # On a busy 2-core box intra-op threads oversubscribe the CPU and these small tensor
-    # ops run ~20x slower; one thread is the fast setting. Restored after the module.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+CONFIG = COMPLETE
 
 
 def observations(n: int, config: DefaultPolicyConfig = CONFIG, seed: int = 0) -> list[Observation]:

@@ -25,15 +25,6 @@ def bench():
     return module
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # Busy 2-core box: one intra-op thread is the fast setting. Restored after the module.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def test_naive_reference_equals_the_batched_vfd(bench) -> None:
     config = DefaultPolicyConfig(
         chunk_len=8, image_size=(32, 32), cnn_channels=(8,), model_action_dim=9

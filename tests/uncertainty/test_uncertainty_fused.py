@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from tiny_support import COMPLETE
 
 from uqvla.ensemble import make_random_ensemble
 from uqvla.policies.base import FlowPolicy
@@ -17,27 +18,8 @@ from uqvla.uncertainty import ESTIMATORS, sample_actions, score_batch
 from uqvla.uncertainty.batched import fused_members
 from uqvla_client.types import Observation
 
-# Small but complete: both cameras, language, state, object features, padded action dims.
-CONFIG = DefaultPolicyConfig(
-    chunk_len=10,
-    action_dim=7,
-    model_action_dim=9,
-    image_size=(32, 32),
-    feature_dim=4,
-    cnn_channels=(8, 16),
-    hidden_dim=64,
-    context_dim=32,
-)
+CONFIG = COMPLETE
 H, DM = CONFIG.chunk_len, CONFIG.model_action_dim
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # Busy 2-core box: one intra-op thread is the fast setting. Restored after the module.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 class PerMemberCalls:

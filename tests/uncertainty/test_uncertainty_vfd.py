@@ -19,16 +19,6 @@ from uqvla.uncertainty import kappa, vfd
 # ---------------------------------------------------------------------------- linear fields
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # On a busy 2-core box intra-op threads oversubscribe the CPU and these small tensor
-    # ops run ~20x slower; one thread is the fast setting. Restored after the module.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def linear_field(a: float, b: np.ndarray):
     """v(x, s) = a x + b s, with x: (N, *E), s: (N,), b broadcast over E."""
     b_t = torch.as_tensor(b, dtype=torch.float64)
