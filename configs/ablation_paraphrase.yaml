@@ -12,13 +12,15 @@
 # Cost, from the per-stage costs in configs/small.yaml's header (docs/benchmarks.md: a rollout
 # ~3.5 core-s incl. act + VFD, fine-tuning 2 members ~20 core-s, collecting 5 demos ~6 core-s,
 # pretraining 2 members ~200 core-s):
-#   pretraining: 3 seeds x 200 + D_pre 98 demos x 1.2                    =   718 core-s
-#   evaluation: 3 seeds x (1 + 2 rounds) x 10 tasks x 3 rollouts x 3.5   =   945
-#   fine-tune + collect: 3 seeds x 2 rounds x 26                         =   156
-#   paraphrases: 3 seeds x 5 variants x 10 tasks x 3 rollouts x 3.5      = 1,575
-#   pool scoring: 3 seeds x 5 variants x 80 candidates x ~8 ms           ~    10
-#   total ~3,400 core-s on 2 idle cores at ~85 % use                     ~ 33 min
-# (x 1.6, the small study's measured/estimated ratio on a shared machine: ~54 min.)
+#   pretraining: 2 seeds x 200 + D_pre 98 demos x 1.2                    =   518 core-s
+#   evaluation: 2 seeds x (1 + 2 rounds) x 10 tasks x 3 rollouts x 3.5   =   630
+#   fine-tune + collect: 2 seeds x 2 rounds x 26                         =   104
+#   paraphrases: 2 seeds x 5 variants x 10 tasks x 3 rollouts x 3.5      = 1,050
+#   pool scoring: 2 seeds x 5 variants x 80 candidates x ~8 ms           ~    10
+#   total ~2,310 core-s on 2 idle cores at ~85 % use                     ~ 23 min
+# (x 1.6, the small study's measured/estimated ratio on a shared machine: ~36 min.) Two seeds
+# give 20 (seed, task) pairs per paraphrase; the three ablations together then fit the ~2 h
+# a session has for them.
 #
 #   uqvla run configs/ablation_paraphrase.yaml --out runs/ablation_paraphrase
 #   uqvla report runs/ablation_paraphrase --publish docs/ablation_paraphrase
@@ -56,7 +58,7 @@ arms:
 rounds: 2
 queries_per_round: 5
 members: 2
-seeds: [0, 1, 2]
+seeds: [0, 1]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
 training: {pretrain_steps: 8000, finetune_steps: 800, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
 evaluation: {rollouts_per_task: 3, execute_steps: 8}

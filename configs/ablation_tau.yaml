@@ -9,11 +9,13 @@
 # ~3.5 core-s incl. act + VFD, fine-tuning 2 members + collecting 5 demos ~26 core-s,
 # pretraining 2 members ~200 core-s):
 #   pretraining: 2 seeds x 200 + D_pre 98 demos x 1.2                    =   518 core-s
-#   evaluation: 2 seeds x (1 + 4 arms x 3 rounds) x 10 tasks x 3 x 3.5   = 2,730
+#   evaluation: 2 seeds x (1 + 4 arms x 3 rounds) x 10 tasks x 2 x 3.5   = 1,820
 #   fine-tune + collect: 2 seeds x 4 arms x 3 rounds x 26                =   624
-#   total ~3,870 core-s on 2 idle cores at ~85 % use                     ~ 38 min
-# (x 1.6, the small study's measured/estimated ratio on a shared machine: ~61 min.) Two seeds,
-# not three, is what keeps it within the hour: 4 arms x 3 rounds of evaluation dominate.
+#   total ~2,960 core-s on 2 idle cores at ~85 % use                     ~ 29 min
+# (x 1.6, the small study's measured/estimated ratio on a shared machine: ~46 min.) Two seeds
+# and 2 evaluation rollouts per task keep it well within the hour: 4 arms x 3 rounds of
+# evaluation dominate, and the sweep's main outputs (the entropies, the distinct tasks) need
+# no rollouts at all.
 #
 #   uqvla run configs/ablation_tau.yaml --out runs/ablation_tau
 #   uqvla report runs/ablation_tau --publish docs/ablation_tau
@@ -57,6 +59,6 @@ members: 2
 seeds: [0, 1]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
 training: {pretrain_steps: 8000, finetune_steps: 800, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
-evaluation: {rollouts_per_task: 3, execute_steps: 8}
+evaluation: {rollouts_per_task: 2, execute_steps: 8}
 service: {address: embedded, num_samples: 5, num_steps: 10}
 executor: {kind: local, workers: 2, camera_size: 64, overlap_arms: true}
