@@ -8,6 +8,10 @@
 # scored by VFD with the instruction replaced. Report: success and VFD per variant, every
 # paraphrase paired with the canonical one by seed and task, and the language calibration
 # (-Spearman across the variants of VFD against success, per task).
+# The same run gives the calibration table (Random arm, rounds 0..R) a Laplace row: every
+# round's member 0 gets a last-layer Laplace fit on the data it was trained on, and K = 2
+# posterior samples (the same number of network passes as the two members) score the same pool
+# candidates as "laplace:vfd", paired with the two-member VFD (docs/method.md "Laplace").
 #
 # Cost, from the per-stage costs in configs/small.yaml's header (docs/benchmarks.md: a rollout
 # ~3.5 core-s incl. act + VFD, fine-tuning 2 members ~20 core-s, collecting 5 demos ~6 core-s,
@@ -17,7 +21,8 @@
 #   fine-tune + collect: 2 seeds x 2 rounds x 26                         =   104
 #   paraphrases: 2 seeds x 5 variants x 10 tasks x 3 rollouts x 3.5      = 1,050
 #   pool scoring: 2 seeds x 5 variants x 80 candidates x ~8 ms           ~    10
-#   total ~2,310 core-s on 2 idle cores at ~85 % use                     ~ 23 min
+#   calibration: 6 pool scorings with every estimator + 6 Laplace fits   ~    60
+#   total ~2,370 core-s on 2 idle cores at ~85 % use                     ~ 23 min
 # (x 1.6, the small study's measured/estimated ratio on a shared machine: ~36 min.) Two seeds
 # give 20 (seed, task) pairs per paraphrase; the three ablations together then fit the ~2 h
 # a session has for them.
@@ -25,7 +30,8 @@
 #   uqvla run configs/ablation_paraphrase.yaml --out runs/ablation_paraphrase
 #   uqvla report runs/ablation_paraphrase --publish docs/ablation_paraphrase
 name: ablation_paraphrase
-experiments: [active, paraphrase]
+experiments: [active, calibration, paraphrase]
+calibration_laplace_samples: 2
 suite: tabletop
 target_tasks:
   - tabletop/lift_red_cube

@@ -42,6 +42,7 @@ def _tiny(tmp: Path) -> Path:
         "members": 3,
         "calibration_estimators": ["vfd"],
         "calibration_ensemble_sizes": [2, 3],
+        "calibration_laplace_samples": 2,
         "paraphrase": {"variants": [0, 2], "rollouts_per_task": 1},
         "training": {
             "pretrain_steps": 30,
@@ -130,6 +131,42 @@ def test_ensemble_size_rows_are_the_first_m_members_scores(run) -> None:
     assert "## Ablation: ensemble size" in text and "plots/ensemble_size.png" in text
     assert (root / "plots/ensemble_size.png").stat().st_size > 0
     assert "## Ablation: ensemble size" in (root / "findings.md").read_text()
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_laplace_rows_are_the_fitted_posterior_samples_scores(run) -> None:
+    from uqvla.ensemble import load_ensemble
+    from uqvla.scoring import score_batch
+
+    root, report = run
+    ms = _manifests(root, RUN)
+    cands = [(t, i) for t in TASKS for i in range(2)]
+    obs = [load_observation(root / "pool" / f"{candidate_id(t, i)}.npz", t) for t, i in cands]
+    dirs = [root / "pretrain/ensembles/pre-s0-m3", root / f"runs/{RUN}/ensembles/round_001"]
+    for m, ens_dir in zip(ms, dirs, strict=True):
+        lap = ens_dir.with_name(ens_dir.name + "-laplace")
+        manifest = read_json(lap / "ensemble.json")
+        assert manifest["kind"] == "laplace" and manifest["num_samples"] == 2
+        members = load_ensemble(lap).members
+        assert len(members) == 2
+        # the samples differ from each other (a posterior, not two copies of the MAP member)
+        w = [dict(mm.named_parameters()) for mm in members]
+        assert any(not bool((w[0][k] == w[1][k]).all()) for k in w[0])
+        vfd = score_batch(members, obs, list(range(len(obs))), num_samples=2, num_steps=3)
+        vfd = vfd.scores["vfd"].numpy()
+        for k, t in enumerate(TASKS):
+            want = float(np.mean(vfd[2 * k : 2 * k + 2]))
+            assert m["uncertainty"]["laplace:vfd"][t] == pytest.approx(want, rel=1e-6)
+        assert m["uncertainty"]["laplace:vfd"] != m["uncertainty"]["vfd"]
+    cal = report["calibration"]
+    assert {"vfd", "laplace:vfd"} <= set(cal["estimators"])
+    assert "laplace:vfd" in cal["vs_vfd"]
+    sr = np.array([[mm["per_task_success"][t] for t in TASKS] for mm in ms])
+    u = np.array([[mm["uncertainty"]["laplace:vfd"][t] for t in TASKS] for mm in ms])
+    per_run = next(p for p in cal["estimators"]["laplace:vfd"]["per_run"] if p["run"] == RUN)
+    for r in range(2):
+        _same(per_run["neg_spearman_per_round"][r], _neg(spearmanr, u[r], sr[r]))
 
 
 @pytest.mark.slow

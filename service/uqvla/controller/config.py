@@ -289,6 +289,10 @@ class ExperimentConfig(_Frozen):
     # Ensemble-size ablation: every round's pool is also scored (VFD) by the first M members of
     # the trained ensemble, for each M here (stored as "m<M>:vfd"; docs/method.md "Ablations").
     calibration_ensemble_sizes: tuple[int, ...] = ()
+    # Laplace row: every round's ensemble's member 0 gets a last-layer Laplace fit on that
+    # round's training data, and its K posterior samples score the same pool candidates
+    # (stored as "laplace:vfd"; uqvla.controller.laplace_rows). 0: no Laplace row.
+    calibration_laplace_samples: int = Field(0, ge=0, le=32, description="K (0: off)")
     policy: PolicyConfig = PolicyConfig()
     training: TrainingConfig = TrainingConfig()
     evaluation: EvalConfig = EvalConfig()
@@ -353,6 +357,22 @@ class ExperimentConfig(_Frozen):
                 raise ValueError(
                     f"calibration_ensemble_sizes: increasing sizes in 2..{smallest} (the "
                     f"smallest trained ensemble: the first M of its members), got {list(sizes)}"
+                )
+        k = self.calibration_laplace_samples
+        if k:
+            if "calibration" not in self.experiments:
+                raise ValueError(
+                    "calibration_laplace_samples: needs 'calibration' in experiments (it adds "
+                    "a row to the calibration of the same rounds)"
+                )
+            if k < 2:
+                raise ValueError(
+                    f"calibration_laplace_samples: VFD needs >= 2 posterior samples, got {k}"
+                )
+            if self.policy.kind != "default":
+                raise ValueError(
+                    "calibration_laplace_samples: fitted in the run for policy.kind 'default' "
+                    "only (a SmolVLA member's fit needs held-out folders: uqvla fit-laplace)"
                 )
         pp = self.paraphrase
         if ("paraphrase" in self.experiments) != (pp is not None):
@@ -444,7 +464,11 @@ def load_config(path: str | Path) -> ExperimentConfig:
 
 # Ablation options a config that does not use them leaves out of config.json, so a folder
 # started before they existed (e.g. runs/libero_small) still matches its config and resumes.
-_OMITTED_WHEN_UNUSED = {"calibration_ensemble_sizes": [], "paraphrase": None}
+_OMITTED_WHEN_UNUSED = {
+    "calibration_ensemble_sizes": [],
+    "calibration_laplace_samples": 0,
+    "paraphrase": None,
+}
 # Fields added after run folders existed: left out of config.json at these values, so a folder
 # started before them still resumes (its config.json must match the rerun's text).
 _ADDED_LATER = {

@@ -25,6 +25,7 @@ from uqvla.controller.atomic import read_json, write_json
 from uqvla.controller.config import ArmConfig, ExperimentConfig
 from uqvla.controller.datasets import published_keys
 from uqvla.controller.ensemble_sizes import ensemble_size_scores
+from uqvla.controller.laplace_rows import laplace_scores
 from uqvla.controller.pool import Candidate, pool_candidates
 from uqvla.controller.stages import (
     Context,
@@ -166,6 +167,7 @@ def pretrain_stage(ctx: Context, seed: int, members: int) -> Pretrained:
             scored = score_pool(ctx, cands, _score_estimators(ctx), tag)
         per_task, every = _uncertainty_fields(scored)
         every = every | ensemble_size_scores(ctx, ens_dir, cands)
+        every = every | laplace_scores(ctx, ens_dir, [d_pre], cands)
         state["round0"] = {"evaluation": ev, "per_task_uncertainty": per_task, "uncertainty": every}
         write_json(state_path, state)
     return Pretrained(ens_dir, tag, d_pre, state["demo_ids"], state["round0"])
@@ -356,6 +358,8 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
             m.macro_success = ev["macro_success"]
             m.per_task_uncertainty, m.uncertainty = _uncertainty_fields(scored, arm.estimator)
             m.uncertainty = m.uncertainty | ensemble_size_scores(ctx, ens_dir, cands)
+            trained_on = [pre.d_pre, d_new] if published_keys(d_new) else [pre.d_pre]
+            m.uncertainty = m.uncertainty | laplace_scores(ctx, ens_dir, trained_on, cands)
             m.ensemble_version = version
             m.num_demos = len(m.collection.collected)
             save("evaluate")

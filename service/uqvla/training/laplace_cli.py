@@ -19,8 +19,6 @@ def run(args: argparse.Namespace) -> int:
     # torch and the policies load here, not at import: `uqvla --help` must stay light
     from uqvla.ensemble import load_ensemble
     from uqvla.policies.default import DefaultPolicy
-    from uqvla.training.dataset import concat_tables, load_frames
-    from uqvla.training.laplace_fit import fit_laplace, split_episodes
 
     ens = load_ensemble(args.ensemble)
     if not 0 <= args.member < len(ens.members):
@@ -39,6 +37,33 @@ def run(args: argparse.Namespace) -> int:
         return _write(base, fit, out, version, args)
     if not isinstance(base, DefaultPolicy):
         raise SystemExit(f"--member: no Laplace fit for members of kind {base.spec.kind!r}")
+    fit = fit_default_member(
+        base,
+        args.data,
+        args.heldout,
+        heldout_fraction=args.heldout_fraction,
+        max_frames=args.max_frames,
+        seed=args.seed,
+    )
+    return _write(base, fit, out, version, args)
+
+
+def fit_default_member(
+    base,
+    data: list[str],
+    heldout: list[str] | None = None,
+    *,
+    heldout_fraction: float = 0.2,
+    max_frames: int = 2048,
+    seed: int = 0,
+):
+    """The last-layer Laplace fit of a default-policy member on dataset folders ``data``; the
+    prior precision is fitted on ``heldout`` folders, else on the last ``heldout_fraction`` of
+    the episodes of ``data`` (``uqvla.training.laplace_fit``). Also the controller's
+    (``uqvla.controller.laplace_rows``)."""
+    from uqvla.training.dataset import concat_tables, load_frames
+    from uqvla.training.laplace_fit import fit_laplace, split_episodes
+
     c = base.config
 
     def load(roots):
@@ -50,18 +75,15 @@ def run(args: argparse.Namespace) -> int:
         ]
         return concat_tables(tables)
 
-    table = load(args.data)
-    if args.heldout:
-        both = concat_tables([table, load(args.heldout)])
+    table = load(data)
+    if heldout:
+        both = concat_tables([table, load(heldout)])
         train_rows = list(range(len(table)))
         held_rows = list(range(len(table), len(both)))
         table = both
     else:
-        train_rows, held_rows = split_episodes(table, args.heldout_fraction)
-    fit = fit_laplace(
-        base, table, train_rows, held_rows, max_frames=args.max_frames, seed=args.seed
-    )
-    return _write(base, fit, out, version, args)
+        train_rows, held_rows = split_episodes(table, heldout_fraction)
+    return fit_laplace(base, table, train_rows, held_rows, max_frames=max_frames, seed=seed)
 
 
 def _write(base, fit, out: Path, version: str, args: argparse.Namespace) -> int:
