@@ -105,7 +105,7 @@ def test_stac_first_decision_counts_as_zero_in_the_failure_rows():
     alarm window adds for it), never NaN; a missing non-episode score stays NaN."""
     from types import SimpleNamespace
 
-    from uqvla.controller.experiment import _rollout_row
+    from uqvla.controller.final_policy import rollout_row
 
     decisions = [
         SimpleNamespace(vfd=1.0, scores={"vfd": 1.0}),
@@ -115,7 +115,7 @@ def test_stac_first_decision_counts_as_zero_in_the_failure_rows():
         task_id="t",
         record=SimpleNamespace(init_state_id=3, success=True, steps=20, decisions=decisions),
     )
-    row = _rollout_row(r, ("vfd", "stac", "gu"))
+    row = rollout_row(r, ("vfd", "stac", "gu"))
     assert row["scores"]["vfd"] == [1.0, 2.0]
     assert row["scores"]["stac"] == [0.0, 0.25]
     assert all(v != v for v in row["scores"]["gu"])  # NaN: asked for but never served

@@ -19,6 +19,7 @@ from uqvla.controller.atomic import read_json, write_json
 from uqvla.controller.config import ExperimentConfig, config_to_json
 from uqvla.controller.datasets import published_keys
 from uqvla.controller.failure_calibration import collect_calibration
+from uqvla.controller.final_policy import final_policy, rollout_row
 from uqvla.controller.paraphrase import check_variants, paraphrase_rollouts
 from uqvla.controller.reports import write_reports
 from uqvla.controller.rnd_oe import ensure_rnd
@@ -27,7 +28,6 @@ from uqvla.controller.service_link import ServiceLink
 from uqvla.controller.smolvla_policy import check_policy_checkpoint
 from uqvla.controller.stages import Context, num_init_states, raise_failures, rollout_jobs
 from uqvla.controller.workers import Workers, stable_seed
-from uqvla.names import EPISODE_ESTIMATORS
 from uqvla_client.atomic import atomic_write_text
 
 log = logging.getLogger("uqvla.controller")
@@ -119,13 +119,11 @@ def failure_rollouts(ctx: Context, seed: int) -> Path:
     """
     cfg = ctx.config
     fc = cfg.failure
-    arm = cfg.arm(fc.arm) if fc.arm else cfg.arms[0]
-    run = run_name(arm, seed)
+    final = final_policy(ctx, fc.arm, seed)
+    run, ens_dir, version = final.run, final.ensemble_dir, final.version
     out = ctx.root / "failure" / f"{run}.json"
     if out.is_file():
         return out
-    ens_dir = ctx.root / "runs" / run / "ensembles" / f"round_{cfg.rounds:03d}"
-    version = f"{run}-r{cfg.rounds:03d}"
     wants_rnd = "rnd_oe" in fc.estimators
     if wants_rnd:  # fitted on this ensemble's own training data
         ensure_rnd(ens_dir, _training_sources(ctx, run), stable_seed("rnd", seed) % (2**31))
@@ -137,7 +135,7 @@ def failure_rollouts(ctx: Context, seed: int) -> Path:
     def rows(jobs: list, part: str) -> list[dict]:
         results = ctx.workers.run(jobs, f"failure {part}")
         raise_failures(results, f"failure {part}")
-        return [_rollout_row(r, fc.estimators) for r in results.values()]
+        return [rollout_row(r, fc.estimators) for r in results.values()]
 
     def calibration_wave(pairs: list[tuple[str, int]]) -> list[dict]:
         by_task: dict[str, list[int]] = {}
@@ -184,26 +182,3 @@ def _training_sources(ctx: Context, run: str) -> list[dict]:
             "column": "query_id",
         },
     ]
-
-
-def _decision_score(d, est: str) -> float:
-    """VFD falls back to the decision's own field; an episode estimator (STAC) has no score at
-    an episode's first decision: 0, which is what the service's alarm window adds for it too
-    (it skips the decision), so the report's alarms are the service's."""
-    if est in d.scores:
-        return float(d.scores[est])
-    if est == "vfd":
-        return float(d.vfd)
-    return 0.0 if est in EPISODE_ESTIMATORS else float("nan")
-
-
-def _rollout_row(r, estimators) -> dict:
-    return {
-        "task_id": r.task_id,
-        "init_state_id": r.record.init_state_id,
-        "success": bool(r.record.success),
-        "steps": r.record.steps,
-        "scores": {
-            est: [_decision_score(d, est) for d in r.record.decisions] for est in estimators
-        },
-    }

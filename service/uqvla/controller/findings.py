@@ -50,15 +50,24 @@ def _resolved(ci: dict | None) -> int:
     return 1 if ci["low"] > 0 else -1 if ci["high"] < 0 else 0
 
 
-def _compare(a: str, b: str, ci: dict | None, what: str, better: str, worse: str) -> str:
+def claim(ci: dict | None, positive: str, negative: str, unresolved: str) -> str:
+    """The rule's one line: ``positive`` where the interval lies above 0, ``negative`` where it
+    lies below, else ``unresolved`` is "not resolved at this size" (and why, if too small)."""
     sign = _resolved(ci)
-    if sign > 0:
-        return f"- **{a} {better} {b}** in {what}: {fmt_interval(ci, 3)}."
-    if sign < 0:
-        return f"- **{a} {worse} {b}** in {what}: {fmt_interval(ci, 3)}."
+    if sign:
+        return f"- {positive if sign > 0 else negative}: {fmt_interval(ci, 3)}."
     size = _too_small(ci)
     why = f"; {size}" if size else ""
-    return f"- {a} vs {b}, {what}: not resolved at this size ({fmt_interval(ci, 3)}{why})."
+    return f"- {unresolved}: not resolved at this size ({fmt_interval(ci, 3)}{why})."
+
+
+def _compare(a: str, b: str, ci: dict | None, what: str, better: str, worse: str) -> str:
+    return claim(
+        ci,
+        f"**{a} {better} {b}** in {what}",
+        f"**{a} {worse} {b}** in {what}",
+        f"{a} vs {b}, {what}",
+    )
 
 
 def _active(report: dict) -> list[str]:

@@ -15,8 +15,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from uqvla.controller.atomic import write_json
+from uqvla.controller.final_policy import final_policy, rollout_row
 from uqvla.controller.pool import candidate_dicts
-from uqvla.controller.rounds import candidates, run_name
+from uqvla.controller.rounds import candidates
 from uqvla.controller.service_link import CALL_TIMEOUT_S
 from uqvla.controller.stages import Context, num_init_states, raise_failures, rollout_jobs
 
@@ -70,17 +71,13 @@ def _pool_scores(ctx: Context, cands, texts: dict[str, str], k: int, version: st
 
 def paraphrase_rollouts(ctx: Context, seed: int) -> Path:
     """Every variant's rollouts and pool scores for the final ensemble of the chosen arm."""
-    from uqvla.controller.experiment import _rollout_row  # the failure rollouts' row format
-
     cfg = ctx.config
     pp = cfg.paraphrase
-    arm = cfg.arm(pp.arm) if pp.arm else cfg.arms[0]
-    run = run_name(arm, seed)
+    final = final_policy(ctx, pp.arm, seed)
+    run, ens_dir, version = final.run, final.ensemble_dir, final.version
     out = ctx.root / "paraphrase" / f"{run}.json"
     if out.is_file():
         return out
-    ens_dir = ctx.root / "runs" / run / "ensembles" / f"round_{cfg.rounds:03d}"
-    version = f"{run}-r{cfg.rounds:03d}"
     inits = cfg.init_ranges(num_init_states(cfg))["paraphrase"]
     cands = candidates(ctx)
     variants = []
@@ -97,7 +94,7 @@ def paraphrase_rollouts(ctx: Context, seed: int) -> Path:
                 "instructions": texts,
                 "candidate_vfd": {c.candidate_id: scores[c.candidate_id] for c in cands},
                 "candidate_task": {c.candidate_id: c.task_id for c in cands},
-                "rollouts": [_rollout_row(r, ("vfd",)) for r in results.values()],
+                "rollouts": [rollout_row(r, ("vfd",)) for r in results.values()],
             }
         )
     write_json(out, {"run": run, "ensemble_version": version, "variants": variants})

@@ -5,7 +5,7 @@ this size" with the interval."""
 
 from __future__ import annotations
 
-from uqvla.controller.findings import _compare, _resolved, _too_small
+from uqvla.controller.findings import _compare, claim
 from uqvla.controller.report_tables import _pair, fmt_ci, fmt_interval
 
 QUANTITY_NAMES = {
@@ -127,14 +127,7 @@ def ablation_markdown(report: dict) -> str:
 
 def _above_zero(what: str, ci: dict | None) -> str:
     """A sign claim (calibrated: −ρ > 0) under the same rule as an ordering."""
-    sign = _resolved(ci)
-    if sign > 0:
-        return f"- **{what} is positive**: {fmt_interval(ci, 3)}."
-    if sign < 0:
-        return f"- **{what} is negative**: {fmt_interval(ci, 3)}."
-    size = _too_small(ci)
-    why = f"; {size}" if size else ""
-    return f"- {what}: not resolved at this size ({fmt_interval(ci, 3)}{why})."
+    return claim(ci, f"**{what} is positive**", f"**{what} is negative**", what)
 
 
 def _ensemble_size_findings(es: dict) -> list[str]:
