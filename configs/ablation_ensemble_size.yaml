@@ -11,16 +11,17 @@
 # Cost, from the per-stage costs in configs/small.yaml's header (docs/benchmarks.md: a rollout
 # ~3.5 core-s, one member's 800 fine-tuning steps ~10 core-s, one member's 8000 pretraining
 # steps ~100 core-s, a demo ~1.2 core-s in D_pre and ~1.2 in a round):
-#   pretraining: 3 seeds x 5 members x 100 core-s                        = 1,500 core-s
+#   pretraining: 2 seeds x 5 members x 100 core-s                        = 1,000 core-s
 #   D_pre: 11 x 8 + 10 x 1 = 98 demos x 1.2                              =   118
-#   evaluation: 3 seeds x (1 + 3 rounds) x 10 tasks x 3 rollouts x 3.5   = 1,260
-#   fine-tuning: 3 seeds x 3 rounds x 5 members x 10 core-s              =   450
-#   collection: 3 seeds x 3 rounds x 5 demos x 1.2                       =    54
-#   pool scoring, M = 2..5 in process: 12 versions x 80 candidates x
-#     (2+3+4+5)/2 x ~7.5 ms                                              ~    50
-#   total ~3,430 core-s on 2 idle cores at ~85 % use                     ~ 34 min
+#   evaluation: 2 seeds x (1 + 3 rounds) x 10 tasks x 3 rollouts x 3.5   =   840
+#   fine-tuning: 2 seeds x 3 rounds x 5 members x 10 core-s              =   300
+#   collection: 2 seeds x 3 rounds x 5 demos x 1.2                       =    36
+#   pool scoring, M = 2..5 in process: 8 versions x 80 candidates x
+#     (2+3+4+5)/2 x ~7.5 ms                                              ~    35
+#   total ~2,330 core-s on 2 idle cores at ~85 % use                     ~ 23 min
 # The small study's real run took 1.6x its header's estimate (108 min for 2 seeds against
-# ~67 min, on a shared machine); at that rate this is ~54 min, still within 60.
+# ~67 min, on a shared machine); at that rate this is ~37 min. Two seeds (8 rounds of
+# correlations per M) keep the three ablations within one session's ~2 h.
 #
 # Run and publish (after the run; the plots come with it):
 #   uqvla run configs/ablation_ensemble_size.yaml --out runs/ablation_ensemble_size
@@ -60,7 +61,7 @@ rounds: 3
 queries_per_round: 5
 members: 5
 calibration_ensemble_sizes: [2, 3, 4, 5]
-seeds: [0, 1, 2]
+seeds: [0, 1]
 calibration_estimators: [vfd]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
 training: {pretrain_steps: 8000, finetune_steps: 800, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
