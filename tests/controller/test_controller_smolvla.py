@@ -37,7 +37,7 @@ def _config(checkpoint: Path) -> ExperimentConfig:
     return ExperimentConfig.model_validate(
         {
             "name": "smolvla",
-            "experiments": ["active"],
+            "experiments": ["active", "calibration"],
             "suite": "tabletop",
             "target_tasks": TASKS,
             # one D_pre demo (every step rendered: the slow part on a loaded machine)
@@ -49,7 +49,8 @@ def _config(checkpoint: Path) -> ExperimentConfig:
             "rounds": 1,
             "queries_per_round": 1,
             "members": 2,
-            "calibration_estimators": ["vfd"],
+            # the VLM prefix's scores: SmolVLA members have one (default members do not)
+            "calibration_estimators": ["vfd", "entropy", "perplexity"],
             "policy": {"kind": "smolvla", "checkpoint": str(checkpoint)},
             "training": {
                 "pretrain_steps": 2,
@@ -117,6 +118,29 @@ def test_smolvla_members_are_trained_served_and_reloaded(tmp_path: Path) -> None
     for manifest, version in ((m0, "pre-s0-m2"), (m1, "random-seed0-r001")):
         served = {r["ensemble_version"] for r in manifest["evaluation"]["rollouts"]}
         assert served == {version} and manifest["ensemble_version"] == version
+
+    # the calibration report has the VLM prefix's rows, scored by the service on the pool; the
+    # prefix scores need no noise, so the in-process scores of the same members equal them
+    from uqvla.controller.pool import candidate_id, load_observation
+    from uqvla.ensemble import load_ensemble
+    from uqvla.scoring import score_batch
+
+    report_json = read_json(root / "report.json")
+    assert {"vfd", "entropy", "perplexity"} <= set(report_json["calibration"]["estimators"])
+    obs = [load_observation(root / "pool" / f"{candidate_id(t, 0)}.npz", t) for t in TASKS]
+    for manifest, ens in ((m0, pre_dir), (m1, r1_dir)):
+        res = score_batch(
+            load_ensemble(ens).members,
+            obs,
+            [0, 1],
+            num_samples=2,
+            num_steps=2,
+            estimators=("vfd", "entropy", "perplexity"),
+        )
+        for est in ("entropy", "perplexity"):
+            got = [manifest["uncertainty"][est][t] for t in TASKS]
+            assert got == pytest.approx(res.scores[est].tolist(), rel=1e-4)
+            assert all(v > 0 for v in got)
 
     # a rerun resumes a finished run: no member is trained or written again
     members = sorted(p for d in (pre_dir, r1_dir) for p in d.glob("member_*/model.safetensors"))

@@ -138,3 +138,22 @@ def test_paper_config_names_smolvla_members_through_a_variable(monkeypatch) -> N
     assert cfg.policy.kind == "smolvla" and cfg.policy.renders
     with pytest.raises(CheckpointError, match=VAR):
         check_policy_checkpoint(cfg)
+
+
+@pytest.mark.parametrize(
+    ("over", "field"),
+    [
+        ({"calibration_estimators": ["vfd", "entropy"]}, "calibration_estimators"),
+        ({"arms": [{"name": "p", "strategy": "save", "estimator": "perplexity"}]},
+         "arms.0.estimator"),
+        ({"failure": {"estimators": ["vfd", "perplexity"]}}, "failure.estimators"),
+    ],
+)  # fmt: skip
+def test_the_vlm_prefix_scores_need_smolvla_members(over: dict, field: str) -> None:
+    """Entropy / Perplexity read the VLM prefix: accepted for SmolVLA members, refused for the
+    default members (which have no prefix) with the field and the fix named."""
+    with pytest.raises(ValidationError) as info:
+        ExperimentConfig.model_validate(_config({}, **over))
+    assert field in str(info.value) and "policy.kind: smolvla" in str(info.value)
+    cfg = ExperimentConfig.model_validate(_config({"kind": "smolvla", "checkpoint": "/x"}, **over))
+    assert cfg.policy.kind == "smolvla"

@@ -64,12 +64,6 @@ class ArmConfig(_Frozen):
         None, ge=2, le=8, description="ensemble size M (sweep); None = top-level"
     )
 
-    @field_validator("estimator")
-    @classmethod
-    def _member_estimator(cls, value: str) -> str:
-        _refuse_prefix("estimator", [value])
-        return value
-
     @model_validator(mode="after")
     def _pool_estimator(self) -> ArmConfig:
         if self.estimator in EPISODE_ESTIMATORS:
@@ -81,12 +75,12 @@ class ArmConfig(_Frozen):
 
 
 def _refuse_prefix(where: str, estimators) -> None:
-    """The controller trains uqvla.default members: no VLM prefix, so no entropy/perplexity."""
+    """Default members have no VLM prefix, so no entropy/perplexity (SmolVLA members have)."""
     for est in estimators:
         if est in PREFIX_ESTIMATORS:
             raise ValueError(
-                f"{where}: {est!r} needs members with a VLM prefix; the controller trains "
-                "uqvla.default members, which have none"
+                f"{where}: {est!r} needs members with a VLM prefix (policy.kind: smolvla); "
+                "policy.kind 'default' members have none"
             )
 
 
@@ -310,8 +304,11 @@ class ExperimentConfig(_Frozen):
         for est in (*self.calibration_estimators, *self.failure.estimators):
             if est not in ESTIMATORS:
                 raise ValueError(f"estimator {est!r} not one of {ESTIMATORS}")
-        _refuse_prefix("calibration_estimators", self.calibration_estimators)
-        _refuse_prefix("failure.estimators", self.failure.estimators)
+        if self.policy.kind != "smolvla":
+            for i, arm in enumerate(self.arms):
+                _refuse_prefix(f"arms.{i}.estimator", [arm.estimator])
+            _refuse_prefix("calibration_estimators", self.calibration_estimators)
+            _refuse_prefix("failure.estimators", self.failure.estimators)
         for est in self.calibration_estimators:
             if est in EPISODE_ESTIMATORS:
                 raise ValueError(
