@@ -34,6 +34,15 @@ from uqvla_sim.envs.experts import (
     place_phases,
 )
 from uqvla_sim.envs.geometry import yaw_of_wxyz
+from uqvla_sim.envs.libero_clearance import (
+    FINGER_BELOW_GRIP,
+    Box,
+    best_grasp_shift,
+    closing_axis,
+    container_slots,
+    height_over_path,
+    pick_slot,
+)
 
 
 class NoLiberoExpert(NotImplementedError):
@@ -58,6 +67,16 @@ GRASPS: dict[str, GraspSpec] = {
     "white_bowl": GraspSpec(offset_xy=(0.0, 0.045), dz=0.015, yaw_from_body=False),
     "glazed_rim_porcelain_ramekin": GraspSpec(offset_xy=(0.0, 0.03), dz=0.015, yaw_from_body=False),
 }
+
+
+# Grip a flat object at least this far below its top.
+FLAT_TOP_MARGIN = 0.006
+# Keep the grasp point this far inside the object's ends when sliding it along the long side.
+GRASP_SHIFT_MARGIN = 0.02
+# The fingers pass this far above whatever they go over (grip site height above its top).
+CLEAR_ABOVE = FINGER_BELOW_GRIP + 0.02
+# Slot centres in a shared container region stay this far inside its edges.
+SLOT_MARGIN = 0.028
 
 
 def _kind(name: str) -> str:
@@ -102,6 +121,48 @@ class LiberoScene:
         obj = self._obj(name)
         return float(self.pos(name)[2] + np.asarray(obj.top_offset)[2])
 
+    def box(self, name: str) -> Box:
+        """World xy AABB and top of the object's collision geoms (LIBERO's top/bottom offsets
+        are generic defaults: a 14 cm basket's says 4 cm)."""
+        lo, hi = self.extent(name)
+        return Box(centre=(lo[:2] + hi[:2]) / 2, half=(hi[:2] - lo[:2]) / 2, top=float(hi[2]))
+
+    def extent(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        m, d = self.sim.model, self.sim.data
+        root = self.body_id(name)
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for g in range(m.ngeom):
+            if m.body_rootid[m.geom_bodyid[g]] != root:
+                continue
+            if not (m.geom_contype[g] or m.geom_conaffinity[g]):
+                continue  # visual meshes
+            aabb = np.array(m.geom_aabb[g])
+            local = corners * aabb[3:] + aabb[:3]
+            world = local @ np.array(d.geom_xmat[g]).reshape(3, 3).T + np.array(d.geom_xpos[g])
+            lo, hi = np.minimum(lo, world.min(0)), np.maximum(hi, world.max(0))
+        if not np.all(np.isfinite(lo)):
+            p = self.pos(name)
+            return p, p
+        return lo, hi
+
+    def other_boxes(self, *exclude: str) -> list[Box]:
+        """The movable objects other than `exclude` (fixtures such as the table are left out)."""
+        return [self.box(n) for n in self.inner.objects_dict if n not in exclude]
+
+    def eef_pos(self) -> np.ndarray:
+        return np.array(self.env.robot_view().eef_pos)
+
+    def contains(self, region: str, name: str) -> bool:
+        """LIBERO's own containment test (the region site's box) for `name`."""
+        states = self.inner.object_states_dict
+        return bool(states[region].check_contain(states[name]))
+
+    def region_half_xy(self, region: str) -> np.ndarray:
+        site = self.inner.object_sites_dict[region]
+        mat = np.array(self.sim.data.get_site_xmat(site.name))
+        return np.abs(mat @ np.asarray(site.size, dtype=np.float64))[:2]
+
     def grasping(self, name: str) -> bool:
         robot = self.inner.robots[0]
         return bool(self.inner._check_grasp(gripper=robot.gripper, object_geoms=self._obj(name)))
@@ -119,7 +180,11 @@ def pick_and_place(
     target: str,
     relation: str,
     rng: np.random.Generator,
+    *,
+    fellow_objects: int = 1,
 ) -> WaypointExpert:
+    """Pick `obj` and put it in / on `target`. `fellow_objects`: how many goal objects go into
+    the same container region (each then gets its own slot there)."""
     spec = GRASPS.get(_kind(obj), DEFAULT_GRASP)
     z0 = scene.pos(obj)[2]
     # LIBERO's bottom offsets are generic defaults (bowls: 6 cm below an origin that sits on
@@ -127,7 +192,29 @@ def pick_and_place(
     rest_z = min(scene.bottom_z(obj), z0)
     rest_z = max(rest_z, z0 - 0.06)
     grasp_height = max(spec.dz + (z0 - rest_z), spec.min_clearance)  # grip site above rest_z
+    # A flat box (butter, cream cheese: 1.7 cm) would be gripped at its very top by the rule
+    # above (the fingers' pads then hold 4 mm of it and it slips out): grip it below its real
+    # top, as low as the fingertips clear the surface it rests on.
+    lo, hi = scene.extent(obj)
+    grip_z = min(rest_z + grasp_height, hi[2] - FLAT_TOP_MARGIN)
+    grip_z = max(grip_z, lo[2] + FINGER_BELOW_GRIP + 0.001)
+    grasp_height = grip_z - rest_z
     offset = np.array(spec.offset_xy)
+    others = scene.other_boxes(obj)
+
+    def body_yaw() -> float:
+        return _yaw_near_zero(yaw_of_wxyz(scene.quat_wxyz(obj)))
+
+    if spec.yaw_from_body and not offset.any():
+        # Next to a tall neighbour (the milk carton beside the cream cheese) the open fingers
+        # come down on it: slide the grasp along the object's long side, away from it.
+        box = scene.box(obj)
+        a = closing_axis(body_yaw())
+        along = float(np.abs(np.array([-a[1], a[0]])) @ box.half)
+        centre = scene.pos(obj)[:2]
+        offset = best_grasp_shift(centre, body_yaw(), along - GRASP_SHIFT_MARGIN, others) * (
+            np.array([-a[1], a[0]])
+        )
 
     def obj_pos() -> np.ndarray:
         p = scene.pos(obj)
@@ -139,7 +226,7 @@ def pick_and_place(
     def yaw() -> float:
         if not spec.yaw_from_body:
             return 0.0
-        return _yaw_near_zero(yaw_of_wxyz(scene.quat_wxyz(obj)))
+        return body_yaw()
 
     def lifted() -> bool:
         return scene.pos(obj)[2] > z0 + 0.03
@@ -165,15 +252,51 @@ def pick_and_place(
 
     gplan = draw_grasp_plan(rng)
     gplan.lift_height = float(rng.uniform(0.2, 0.26))
+    # Come down to the object from above its tall neighbours (fingers hang below the grip).
+    near = height_over_path(obj_pos()[:2], obj_pos()[:2], others)
+    gplan.approach_height = max(gplan.approach_height, near + CLEAR_ABOVE - grip_z)
     pplan = draw_place_plan(rng, max_offset=0.008)
     carry_z = max(surface() + grasp_height + 0.15, rest_z + gplan.lift_height)
 
+    drop_xy = None
+    if relation == "in" and scene.is_region(target) and fellow_objects > 1:
+        # Two objects dropped on one spot: the second lands on the first and bounces out, or
+        # rests on it without touching the container (LIBERO's In needs the contact).
+        half = scene.region_half_xy(target)
+        # A square region: line the objects up across their long sides (boxes lie along x
+        # here); round ones (no long side) along y too, so both picks agree on the axis.
+        hx, hy = scene.box(obj).half
+        axis = (0 if hx < hy - 0.005 else 1) if abs(half[0] - half[1]) < 0.01 else None
+        slots = container_slots(goal()[:2], half, fellow_objects, SLOT_MARGIN, axis=axis)
+        inside = [
+            scene.pos(o)[:2]
+            for o in scene.inner.objects_dict
+            if o != obj and scene.contains(target, o)
+        ]
+        drop_xy = pick_slot(slots, inside, scene.pos(obj)[:2]) - goal()[:2]
+
     def goal_xy() -> np.ndarray:
         g = goal()
+        if drop_xy is not None:
+            return g[:2] + drop_xy + offset
         return g[:2] + offset  # the grasp point is offset from the object centre
 
     phases = pick_phases(obj_pos, grasp_z, yaw, gplan, rest_z, lifted)
-    phases += place_phases(goal_xy, release_z, carry_z, lambda: phases[1].yaw(), pplan, holding)
+    pick_yaw = phases[1].yaw  # the live yaw, frozen once the fingers close
+    phases += place_phases(goal_xy, release_z, carry_z, lambda: pick_yaw(), pplan, holding)
+    # Leaving the last container (or starting) low, the straight path to the next object can
+    # sweep the open fingers through a basket's rim or a carton: go over them first.
+    eef = scene.eef_pos()
+    above_z = grip_z + gplan.approach_height
+    in_way = height_over_path(eef[:2], obj_pos()[:2], others)
+    if in_way + CLEAR_ABOVE > min(eef[2], above_z):
+        z_transit = in_way + CLEAR_ABOVE + 0.02
+
+        def over_obstacles() -> np.ndarray:
+            return np.array([*obj_pos()[:2], max(z_transit, grasp_z() + gplan.approach_height)])
+
+        # Index 0: the pick's and place's retries (retry_to=0) also start with it.
+        phases.insert(0, Phase("transit", over_obstacles, OPEN, pick_yaw, tol=0.03, max_steps=60))
     return WaypointExpert(phases, rng)
 
 
@@ -274,6 +397,38 @@ def turn_knob(scene: LiberoScene, name: str, rng: np.random.Generator) -> Waypoi
     )
 
 
+class WaitForRest:
+    """Holds still (gripper open) until no object moves more than `still` m per step, at most
+    `max_steps`. Some LIBERO init states put objects into the table (LIVING_ROOM_SCENE2's milk,
+    orange juice and ketchup sit 2.7 cm too low): they are thrown up ~0.5 m at the first steps
+    and land during the next ~15, so a plan made at step 0 sees a milk carton in mid-air."""
+
+    def __init__(self, scene: LiberoScene, *, still: float = 0.001, max_steps: int = 40) -> None:
+        self.scene = scene
+        self.still = still
+        self.max_steps = max_steps
+        self._last: np.ndarray | None = None
+        self._steps = 0
+        self._done = False
+        self.phase_name = "settle"
+
+    def _positions(self) -> np.ndarray:
+        return np.array([self.scene.pos(n) for n in self.scene.inner.objects_dict])
+
+    @property
+    def done(self) -> bool:
+        if not self._done:
+            now = self._positions()
+            moving = self._last is None or np.max(np.abs(now - self._last)) > self.still
+            self._done = not moving or self._steps >= self.max_steps
+            self._last = now
+        return self._done
+
+    def act(self, view: RobotView) -> np.ndarray:
+        self._steps += 1
+        return hold_action(OPEN)
+
+
 class SequenceExpert:
     """Runs sub-experts one after another (one per goal predicate)."""
 
@@ -297,11 +452,13 @@ class SequenceExpert:
         return hold_action(-1.0)
 
 
-def _primitive(scene: LiberoScene, goal: list[str], rng: np.random.Generator) -> Callable[[], Any]:
+def _primitive(
+    scene: LiberoScene, goal: list[str], rng: np.random.Generator, fellows: int = 1
+) -> Callable[[], Any]:
     pred = goal[0].lower()
     if pred in ("in", "on") and len(goal) == 3 and not scene.is_region(goal[1]):
         obj, target = goal[1], goal[2]
-        return lambda: pick_and_place(scene, obj, target, pred, rng)
+        return lambda: pick_and_place(scene, obj, target, pred, rng, fellow_objects=fellows)
     if pred in ("open", "close") and len(goal) == 2 and _slides(scene, goal[1]):
         region = goal[1]
         return lambda: articulate_slide(scene, region, pred == "open", rng)
@@ -355,7 +512,16 @@ def _plan(scene: LiberoScene, goals: list[list[str]]) -> list[list[str]]:
 
 def make_libero_expert(env: Any, rng: np.random.Generator) -> SequenceExpert:
     scene = LiberoScene(env)
-    return SequenceExpert([_primitive(scene, g, rng) for g in _plan(scene, env.goal_state())])
+    steps = _plan(scene, env.goal_state())
+    parts = [_primitive(scene, g, rng, _fellows(steps, g)) for g in steps]
+    return SequenceExpert([lambda: WaitForRest(scene), *parts])
+
+
+def _fellows(steps: list[list[str]], goal: list[str]) -> int:
+    """How many `In` steps put an object into the same region as `goal` (1 if not `In`)."""
+    if goal[0].lower() != "in" or len(goal) != 3:
+        return 1
+    return sum(1 for g in steps if g[0].lower() == "in" and len(g) == 3 and g[2] == goal[2])
 
 
 def has_libero_expert(env: Any) -> bool:
