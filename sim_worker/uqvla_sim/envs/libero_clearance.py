@@ -21,6 +21,20 @@ FINGER_BELOW_GRIP = 0.013
 HAND_REACH = 0.075
 
 
+# Grip a flat object at least this far below its top.
+FLAT_TOP_MARGIN = 0.006
+
+
+def flat_grip_z(rule_z: float, bottom_z: float, top_z: float) -> float:
+    """Grip-site height for an object whose spec asks for `rule_z`: at most FLAT_TOP_MARGIN
+    below its real top (a 1.7 cm butter box gripped at its top is held by 4 mm of the pads and
+    slips out), but no lower than the fingertips clear the surface it rests on. Never higher
+    than `rule_z`: objects whose rule already grips them low enough keep it exactly."""
+    if rule_z <= top_z - FLAT_TOP_MARGIN:
+        return float(rule_z)
+    return float(min(rule_z, max(top_z - FLAT_TOP_MARGIN, bottom_z + FINGER_BELOW_GRIP + 0.001)))
+
+
 @dataclass(frozen=True)
 class Box:
     centre: np.ndarray  # xy

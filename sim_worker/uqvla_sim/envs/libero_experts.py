@@ -40,6 +40,7 @@ from uqvla_sim.envs.libero_clearance import (
     best_grasp_shift,
     closing_axis,
     container_slots,
+    flat_grip_z,
     height_over_path,
     pick_slot,
 )
@@ -69,8 +70,6 @@ GRASPS: dict[str, GraspSpec] = {
 }
 
 
-# Grip a flat object at least this far below its top.
-FLAT_TOP_MARGIN = 0.006
 # Keep the grasp point this far inside the object's ends when sliding it along the long side.
 GRASP_SHIFT_MARGIN = 0.02
 # The fingers pass this far above whatever they go over (grip site height above its top).
@@ -193,11 +192,9 @@ def pick_and_place(
     rest_z = max(rest_z, z0 - 0.06)
     grasp_height = max(spec.dz + (z0 - rest_z), spec.min_clearance)  # grip site above rest_z
     # A flat box (butter, cream cheese: 1.7 cm) would be gripped at its very top by the rule
-    # above (the fingers' pads then hold 4 mm of it and it slips out): grip it below its real
-    # top, as low as the fingertips clear the surface it rests on.
+    # above: grip it below its real top (from its geoms), as low as the fingertips allow.
     lo, hi = scene.extent(obj)
-    grip_z = min(rest_z + grasp_height, hi[2] - FLAT_TOP_MARGIN)
-    grip_z = max(grip_z, lo[2] + FINGER_BELOW_GRIP + 0.001)
+    grip_z = flat_grip_z(rest_z + grasp_height, lo[2], hi[2])
     grasp_height = grip_z - rest_z
     offset = np.array(spec.offset_xy)
     others = scene.other_boxes(obj)
@@ -398,30 +395,42 @@ def turn_knob(scene: LiberoScene, name: str, rng: np.random.Generator) -> Waypoi
 
 
 class WaitForRest:
-    """Holds still (gripper open) until no object moves more than `still` m per step, at most
+    """Holds still (gripper open) until no object moves faster than `still` m/s, at most
     `max_steps`. Some LIBERO init states put objects into the table (LIVING_ROOM_SCENE2's milk,
     orange juice and ketchup sit 2.7 cm too low): they are thrown up ~0.5 m at the first steps
-    and land during the next ~15, so a plan made at step 0 sees a milk carton in mid-air."""
+    and land during the next ~15, so a plan made at step 0 sees a milk carton in mid-air.
+    A scene at rest costs no step; once something moved, it must be still for `calm` steps
+    (a bouncing carton is slow for an instant at the top of each bounce)."""
 
-    def __init__(self, scene: LiberoScene, *, still: float = 0.001, max_steps: int = 40) -> None:
+    def __init__(
+        self, scene: LiberoScene, *, still: float = 0.02, calm: int = 3, max_steps: int = 40
+    ) -> None:
         self.scene = scene
         self.still = still
+        self.calm = calm
         self.max_steps = max_steps
-        self._last: np.ndarray | None = None
         self._steps = 0
+        self._still_for = 0
+        self._moved = False
         self._done = False
         self.phase_name = "settle"
 
-    def _positions(self) -> np.ndarray:
-        return np.array([self.scene.pos(n) for n in self.scene.inner.objects_dict])
+    def _fastest(self) -> float:
+        data, inner = self.scene.sim.data, self.scene.inner
+        speeds = [
+            np.linalg.norm(data.get_body_xvelp(o.root_body)) for o in inner.objects_dict.values()
+        ]
+        return float(max(speeds, default=0.0))
 
     @property
     def done(self) -> bool:
         if not self._done:
-            now = self._positions()
-            moving = self._last is None or np.max(np.abs(now - self._last)) > self.still
-            self._done = not moving or self._steps >= self.max_steps
-            self._last = now
+            if self._fastest() > self.still:
+                self._moved, self._still_for = True, 0
+            else:
+                self._still_for += 1
+            needed = self.calm if self._moved else 1
+            self._done = self._still_for >= needed or self._steps >= self.max_steps
         return self._done
 
     def act(self, view: RobotView) -> np.ndarray:
