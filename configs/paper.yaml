@@ -2,9 +2,9 @@
 # members, for a GPU host with many CPU workers: R = 15, n_e = 5, lambda = 0.5, M = 2, 4,000
 # fine-tuning steps of batch 32 per round, 30 evaluation rollouts per task, 3 seeds.
 # Demonstrations come from the scripted LIBERO experts, so the targets are the LIBERO-10 tasks
-# whose expert works (TARGETS below, measured in docs/experts.md on 8 init states:
-# libero_10/7 8/8; libero_10/0 6/8 and libero_10/1 4/8 are below 80 %, collection retries a
-# failed expert with a fresh seed); the other seven tasks need primitives the experts lack.
+# whose expert works (TARGETS below, measured in docs/experts.md on all 50 init states:
+# libero_10/0 49/50, libero_10/1 45/50, libero_10/7 50/50; collection retries a failed expert
+# with a fresh seed); the other seven tasks need primitives the experts lack.
 #
 # Members: both start from one local LeRobot SmolVLA checkpoint (policy.checkpoint; nothing is
 # downloaded at run time) and are fine-tuned on D_pre with their own seeds, then every round
