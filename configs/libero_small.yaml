@@ -2,7 +2,7 @@
 # for this 2-core machine. Every task here has a scripted expert at >= 80 % over the init states
 # measured in docs/experts.md (tests/controller/test_controller_libero_configs.py checks it from
 # docs/libero_experts.jsonl). Targets: four LIBERO-Object pick-and-place-into-basket tasks
-# (0, 8, 2, 3) and two LIBERO-Spatial bowl-on-plate tasks; D_pre: the other LIBERO-Object /
+# (0, 1, 2, 3) and two LIBERO-Spatial bowl-on-plate tasks; D_pre: the other LIBERO-Object /
 # -Spatial tasks.
 # Policy: the low-dim default policy on LIBERO's 8-D state + the poses of the first two BDDL
 # objects of interest (object, target) + language; no cameras, so nothing is rendered.
@@ -21,17 +21,19 @@
 # Measured (docs/study_libero/, issue 13): one run of this study on 2 cores shared with four
 # developers' test suites took 94.9 min wall (139 min user CPU) after resuming from a first
 # attempt that had finished D_pre and pretraining (~10 min) before a worker was OOM-killed.
-# That run's second target was libero_object/1; measured afterwards on all 50 init states its
-# expert reaches only 74 % (below the 80 % rule). Collection retries a failed expert with 3
-# fresh seeds and then drops the query: 5 of the run's 96 queries were dropped (4 rounds
-# collected 3 or 2 of 4), most of them on that task. The config now uses libero_object/8
-# (50/50) instead; docs/study_libero/config.json records what ran.
+# That run's second target, libero_object/1, was then measured on all 50 init states at 74 %
+# (below the 80 % rule), and collection had dropped 5 of the run's 96 queries after 3 fresh
+# expert seeds each (4 rounds collected 3 or 2 of 4), most of them on that task. The LIBERO
+# expert has since been fixed (wait for the scene to rest, grips and clearances from the real
+# collision shapes; docs/experts.md): libero_object/1 now reaches 50/50, so this config is the
+# published run's again (docs/study_libero/config.json equals it). The published numbers come
+# from demonstrations of the earlier expert; a rerun would collect them with the fixed one.
 name: libero_small
 experiments: [active, calibration, failure]
 suite: libero
 target_tasks:
   - libero_object/0
-  - libero_object/8
+  - libero_object/1
   - libero_object/2
   - libero_object/3
   - libero_spatial/0
