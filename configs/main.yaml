@@ -50,7 +50,7 @@ pretrain_tasks:
   - tabletop/stack_green_on_blue
   - tabletop/stack_red_on_blue
   - tabletop/can_on_square
-pretrain_demos_per_task: 8
+pretrain_demos_per_task: 5
 pretrain_target_demos_per_task: 1
 pool_size_per_task: 4
 arms:
@@ -63,8 +63,8 @@ seeds: [0]
 calibration_estimators: [vfd, gu, action_l2, ace, decu]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
 # threads: 1 is faster than 2 on a CPU shared with other work (docs/benchmarks.md, Controller).
-training: {pretrain_steps: 6000, finetune_steps: 400, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
-evaluation: {rollouts_per_task: 4, execute_steps: 8}
-failure: {calibration_successes: 2, calibration_max_rollouts: 6, test_rollouts_per_task: 10}
+training: {pretrain_steps: 4000, finetune_steps: 400, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
+evaluation: {rollouts_per_task: 3, execute_steps: 8}
+failure: {calibration_successes: 2, calibration_max_rollouts: 6, test_rollouts_per_task: 10, estimators: [vfd, gu, action_l2, decu, stac, rnd_oe]}
 service: {address: embedded, num_samples: 5, num_steps: 10}
 executor: {kind: local, workers: 2, camera_size: 64, overlap_arms: true}
