@@ -8,6 +8,7 @@ import io
 import json
 import logging
 import re
+import time
 
 import grpc
 import httpx
@@ -53,6 +54,18 @@ def logged_server(tiny_ensemble):
         access.setLevel(old_level)
 
 
+def _logged(capture: _Capture, ids, timeout_s: float = 10.0) -> dict[str, dict]:
+    """The access entries by request id, once all of ``ids`` are there: the server writes an
+    entry when its handler has finished, which can be just after the client has its answer
+    (an aborted gRPC call's status goes out first), so a loaded machine may need a moment."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        by_id = {e["request_id"]: e for e in capture.access()}
+        if all(i in by_id for i in ids) or time.monotonic() > deadline:
+            return by_id
+        time.sleep(0.02)
+
+
 def _act_json(seed: int = 0) -> str:
     req = act_request(make_obs(np.random.default_rng(seed)))
     return json.dumps(codec.to_json_dict(req))
@@ -70,7 +83,8 @@ def test_http_request_id_is_echoed_or_made_and_logged(logged_server) -> None:
     assert re.fullmatch(r"[0-9a-f]{32}", made.headers["x-request-id"])
     assert re.fullmatch(r"[0-9a-f]{32}", odd.headers["x-request-id"])
     assert bad.status_code == 400 and bad.headers["x-request-id"]
-    by_id = {e["request_id"]: e for e in capture.access()}
+    ids = [r.headers["x-request-id"] for r in (mine, made, odd, bad)]
+    by_id = _logged(capture, ids)
     assert by_id["robot-7.1"]["rpc"] == "Act" and by_id["robot-7.1"]["code"] == "OK"
     assert by_id["robot-7.1"]["transport"] == "http" and by_id["robot-7.1"]["ms"] > 0
     assert by_id[made.headers["x-request-id"]]["rpc"] == "Act"
@@ -90,7 +104,7 @@ def test_grpc_request_id_in_initial_metadata_and_logged(logged_server) -> None:
         with pytest.raises(grpc.RpcError) as err:
             stub.GetEpisode(pb.EpisodeRequest(episode_id="no-such-episode"))
         failed = dict(err.value.initial_metadata())["x-request-id"]
-    by_id = {e["request_id"]: e for e in capture.access()}
+    by_id = _logged(capture, ("grpc-1", made, failed))
     assert by_id["grpc-1"] == {**by_id["grpc-1"], "transport": "grpc", "rpc": "Act", "code": "OK"}
     assert re.fullmatch(r"[0-9a-f]{32}", made) and by_id[made]["rpc"] == "Act"
     assert by_id[failed]["code"] == "NOT_FOUND" and by_id[failed]["rpc"] == "GetEpisode"

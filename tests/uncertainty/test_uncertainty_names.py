@@ -8,7 +8,7 @@ import pytest
 from pydantic import ValidationError
 
 from uqvla.acquisition import STRATEGIES as SELECTION_STRATEGIES
-from uqvla.controller.config import REPORT_ESTIMATORS, ArmConfig
+from uqvla.controller.config import REPORT_ESTIMATORS, ArmConfig, ExperimentConfig
 from uqvla.names import (
     EPISODE_ESTIMATORS,
     ESTIMATORS,
@@ -59,9 +59,12 @@ def test_the_controller_config_refuses_names_outside_the_list() -> None:
     assert ArmConfig(name="a", strategy="diversity", estimator="decu").estimator == "decu"
     with pytest.raises(ValidationError, match="estimator"):
         ArmConfig(name="a", estimator="nope")
-    # a known name the controller's (default-policy) members cannot score: named with the reason
-    with pytest.raises(ValidationError, match="estimator: 'entropy' needs members with a VLM"):
-        ArmConfig(name="a", estimator="entropy")
+    # a known name default-policy members cannot score: named with the reason (an arm alone
+    # takes it: SmolVLA members, policy.kind smolvla, have the VLM prefix it reads)
+    assert ArmConfig(name="a", estimator="entropy").estimator == "entropy"
+    arms = [{"name": "a", "estimator": "entropy"}]
+    with pytest.raises(ValidationError, match="arms.0.estimator: 'entropy' needs members with a"):
+        ExperimentConfig.model_validate({"name": "t", "target_tasks": ["a/x", "a/y"], "arms": arms})
     with pytest.raises(ValidationError, match="strategy"):
         ArmConfig(name="a", strategy="greedy")
 
