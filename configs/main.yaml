@@ -12,25 +12,27 @@
 # rollouts have >= 2 of each outcome). Pick/lift tasks are also the cheapest to roll out (200
 # steps at most; 300 for in-bin/stack, 400 for push, which were left out). Pretraining keeps
 # only the small study's pretrain tasks of these skills (lift, in-bin, stack; can_on_square for
-# the can), 8 demos each, and the same policy, service and training settings as small.yaml.
+# the can), 5 demos each; the policy and service settings are small.yaml's, with fewer steps.
 #
-# Cost, sized from the small study's measured units (a rollout 1.1 s when it succeeds, 4.4 s
-# when it fails on a lift task, 2.6 / 6.4 s on in-bin, 2.0 / 6.1 s on stack; pretraining ~93
-# it/s per member; a demo ~1.2 s): D_pre 60 demos ~80 core-s, pretraining 2 x 6000 steps ~130,
-# 5 evaluations x 16 rollouts ~260, fine-tuning and collection ~80, failure (N = 2 of at most
-# 6 tries, 6 test rollouts per task, all estimators) ~170: ~740 core-s, about 7-8 min on 2
-# idle cores with start-up. Measured end to end (2-core development machine, nothing else
-# running): 7 min 56 s wall, 831 s CPU (user + sys), peak RSS 4.6 GB.
+# Cost: D_pre 39 demos (5 per pretrain task + 1 per target; ~2 s each on 2 workers, as appends
+# to one LeRobot dataset are serialised), pretraining 2 x 4000 steps (~1 min), 5 evaluations x
+# 12 rollouts, fine-tuning and collection, failure (N = 2 of at most 6 tries, 10 test rollouts
+# per task; ACE is left out of the failure rollouts because its 32 samples dominate an act).
+# Measured on a fresh clone, `UQVLA_DEMO_EXIT=1 bash scripts/main.sh` under /usr/bin/time -v on
+# the 2-core development machine with nothing else running: 11 min 16 s wall in all, of which
+# setup 3 min 45 s and the job 7 min 31 s; 807 s user + 199 s sys CPU. Over the 10-min target.
+# The previous sizes (8 D_pre demos per task, 6000 pretraining steps, 4 evaluation rollouts,
+# ACE in the failure rollouts) took 7 min 56 s after setup.
 #
-# Test rollouts per task: 10. The first measured run used 6: after fine-tuning its test
-# rollouts succeeded 6/6, 6/6, 5/6, 1/6, so no task had >= 2 of each outcome and failure
-# detection was all "-". With 10, 2 tasks are kept (40 test rollouts, 14 failures).
+# Numbers of that run (1 seed, 4 tasks: noise, not a ranking; a second run gave the same):
+# calibration -Spearman VFD -0.53 [-0.63, -0.32]; failure detection kept 3 tasks (40 test
+# rollouts, 23 failures), VFD accuracy 0.82 [0.71, 0.92], TPR 0.89, TWA 0.73.
 #
 # Check that these tasks give defined numbers: the small study's own manifests and failure
 # rollouts, reported over just these four tasks (`uqvla report` on a copy with target_tasks cut
 # to them), give calibration -Spearman VFD -0.33 +- 0.47, GU 0.27, ACE 0.41 (2 seeds x 4 rounds;
 # at 4 tasks the sign is not resolved) and failure detection VFD accuracy 0.88, TPR 1.00, TNR
-# 0.75, DT 0.27, TWA 0.74 on 1-2 kept tasks per seed with 4 test rollouts (here: 6 per task).
+# 0.75, DT 0.27, TWA 0.74 on 1-2 kept tasks per seed with 4 test rollouts (here: 10 per task).
 #
 # Init states per task (50 stored): pool 4 + evaluation/failure test 10 + D_pre target 1 +
 # failure calibration 6 = 21.
