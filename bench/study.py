@@ -4,12 +4,19 @@ The study is a real ``run_experiment`` (embedded service, local sim workers, rob
 datasets), cut down from a config: the first ``--tasks`` target and pretraining tasks, the first
 ``--arms`` arms, ``--rounds`` rounds, ``--seeds`` seeds. It runs twice into fresh folders:
 
-- serial (today's settings): members train one after another in the controller process at the
-  config's ``training.threads``; one environment per worker (K = 1); arms one after another;
-- new: one process per member at 1 thread (``training.parallel_members``), K = ``--k``
-  environments per worker in lockstep, and the arms of a seed as concurrent chains
+- serial (the settings before the throughput work): members train one after another in the
+  controller process at 2 intra-op threads with torch's per-tensor AdamW loop
+  (``training.fused_optimizer: false``); one environment per worker (K = 1); one dataset
+  append per demonstration (``executor.demos_per_append: 1``); arms one after another;
+- new: one process per member at 1 thread (``training.parallel_members``) with the fused AdamW
+  kernel, K = ``--k`` environments per worker in lockstep, demonstrations published in batches
+  (``executor.demos_per_append``, default 8), and the arms of a seed as concurrent chains
   (``executor.overlap_arms``). Pool scores fill the selection cache in both runs (that is
   not a setting), so neither run scores a pool twice.
+
+The fused optimizer rounds differently from the per-tensor loop (last-bit differences), so the
+two runs' weights differ slightly and their selections may differ; the equality of parallel and
+serial training, and of K environments and one, is what the test suite checks, at equal settings.
 
 It prints the medians of every round's stage timings (manifest ``timings``), pretraining and the
 wall time of each run side by side, with serial/new ratios, and whether both runs reached the
@@ -69,11 +76,11 @@ def settings(base: dict, new: bool, k: int) -> dict:
     training = data.setdefault("training", {})
     executor = data.setdefault("executor", {})
     if new:
-        training |= {"parallel_members": True, "threads": 1}
-        executor |= {"envs_per_worker": k, "overlap_arms": True}
+        training |= {"parallel_members": True, "threads": 1, "fused_optimizer": True}
+        executor |= {"envs_per_worker": k, "overlap_arms": True, "demos_per_append": 8}
     else:
-        training |= {"parallel_members": False}  # threads: the config's, as today
-        executor |= {"envs_per_worker": 1, "overlap_arms": False}
+        training |= {"parallel_members": False, "threads": 2, "fused_optimizer": False}
+        executor |= {"envs_per_worker": 1, "overlap_arms": False, "demos_per_append": 1}
     return data
 
 

@@ -10,7 +10,7 @@
 # moves it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --no-browser  # the browser is only for the dashboard tests
 
 RUN_DIR=${UQVLA_RUN_DIR:-runs/main}
 KEEP=(--keep-serving)

@@ -1,8 +1,17 @@
 #!/usr/bin/env bash
 # Set up uqvla on a fresh machine: a Python 3.12 virtualenv in .venv with the service,
 # the client SDK, the simulation workers and the dev tools installed (editable).
+# --no-browser: skip Chromium and Playwright (only the dashboard's browser tests use them;
+# scripts/main.sh passes it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+BROWSER=1
+for arg in "$@"; do
+    case "$arg" in
+        --no-browser) BROWSER=0 ;;
+        *) echo "setup: unknown option $arg (known: --no-browser)" >&2; exit 2 ;;
+    esac
+done
 
 find_python312() {
     for cand in "${UQVLA_PYTHON:-}" python3.12 "$HOME/.pyenv/versions"/3.12*/bin/python3.12 \
@@ -29,9 +38,11 @@ fi
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-.venv/bin/python -m pip install -q -e ./clients -e ./sim_worker -e '.[sim,dev]'
+# --no-compile: pip would byte-compile all ~8 GB it installs, one file after another; Python
+# compiles the modules it imports on first use instead (a small part of them).
+.venv/bin/python -m pip install -q --no-compile -e ./clients -e ./sim_worker -e '.[sim,dev]'
 # one cv2 distribution (the headless build): robosuite/hf-libero and lerobot each pull their own
 bash scripts/keep_headless_opencv.sh .venv/bin/python
 # Chromium (Debian's package) for the dashboard's browser tests; never a downloaded browser build.
-bash scripts/install_browser.sh >/dev/null
+if [ "$BROWSER" = 1 ]; then bash scripts/install_browser.sh >/dev/null; fi
 echo "setup: done (.venv)"

@@ -514,19 +514,20 @@ def episode_metadata(root: str | Path) -> list[dict]:
     from their per-frame copies. Only the episodes meta/info.json counts (the published ones).
     """
     import pyarrow.parquet as pq
-    from lerobot.datasets.io_utils import load_episodes
 
     root = Path(root)
     total = _total_episodes(root)
     if not total:
         return []
-    episodes = load_episodes(root)
     keep = [keys.EPISODE_INDEX, keys.LENGTH, "tasks", *keys.EPISODE_COLUMNS]
-    cols = [c for c in keep if c in episodes.column_names]
-    rows = [
-        dict(zip(cols, vals, strict=True))
-        for vals in zip(*(episodes[c] for c in cols), strict=True)
-    ]
+    rows = []
+    # The shards read directly: LeRobot's load_episodes goes through datasets.from_parquet,
+    # which rebuilds an Arrow cache and cost ~1.5 s per call on a 40-episode dataset (every
+    # append and every training-table load calls this); these reads take milliseconds.
+    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+        shard = pq.ParquetFile(path)
+        cols = [c for c in keep if c in shard.schema_arrow.names]
+        rows.extend(shard.read(columns=cols).to_pylist())
     rows = sorted(
         (r for r in rows if int(r[keys.EPISODE_INDEX]) < total), key=lambda r: r[keys.EPISODE_INDEX]
     )

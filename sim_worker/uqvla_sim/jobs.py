@@ -72,11 +72,18 @@ class EpisodeJob:
 
 @dataclass(frozen=True)
 class EpisodeBatchJob:
-    """Several policy rollouts for one worker, ``slots`` environments stepped in lockstep.
+    """Several episodes for one worker; the result's ``value`` is {episode job id: JobResult},
+    one per episode, failures included.
 
-    The slots' act calls go to the service together, so its engine scores them in one pass;
-    each episode keeps its own seeds, so its numbers equal a one-at-a-time run. The result's
-    ``value`` is {episode job id: JobResult}, one per episode, failures included.
+    Rollouts: ``slots`` environments stepped in lockstep. The slots' act calls go to the
+    service together, so its engine scores them in one pass; each episode keeps its own seeds,
+    so its numbers equal a one-at-a-time run.
+
+    Demonstrations (every episode a "collect" job into one dataset): simulated one after
+    another, then published with one append. An append costs ~1 s whatever its size (LeRobot
+    reopens the dataset's metadata) and appends to one dataset are serialised across workers,
+    so one append per demonstration made collection wait on the lock. Appends stay
+    idempotent per demo id, so a retried batch publishes only what is missing.
     """
 
     job_id: str
@@ -90,11 +97,21 @@ class EpisodeBatchJob:
             raise ValueError(f"slots: must be >= 1, got {self.slots}")
         if not self.episodes:
             raise ValueError("episodes: at least one episode is required")
+        first = self.episodes[0]
         for e in self.episodes:
-            if e.mode not in ("evaluate", "calibrate"):
-                raise ValueError(f"episodes: {e.job_id} is a {e.mode!r} job, not a rollout")
-            if (e.service, e.token) != (self.episodes[0].service, self.episodes[0].token):
+            if (e.mode == "collect") != self.collects:
+                raise ValueError(
+                    f"episodes: {e.job_id} is a {e.mode!r} job; a batch is all rollouts or all "
+                    "demonstrations"
+                )
+            if self.collects and e.dataset_root != first.dataset_root:
+                raise ValueError("episodes: every demonstration of a batch must use one dataset")
+            if (e.service, e.token) != (first.service, first.token):
                 raise ValueError("episodes: every episode of a batch must use the same service")
+
+    @property
+    def collects(self) -> bool:
+        return self.episodes[0].mode == "collect"
 
     @property
     def task_id(self) -> str:
@@ -251,6 +268,8 @@ def run_job(
         if isinstance(job, CallJob):
             value = call_target(job.target)(**job.kwargs, attempt=attempt)
             result = JobResult(job.job_id, "ok", value=value)
+        elif isinstance(job, EpisodeBatchJob) and job.collects:
+            result = JobResult(job.job_id, "ok", value=_run_collect_batch(job, ctx, emit, attempt))
         elif isinstance(job, EpisodeBatchJob):
             result = JobResult(job.job_id, "ok", value=_run_batch(job, ctx, emit, attempt))
         elif job.mode == "collect":
@@ -328,8 +347,64 @@ def _run_batch(
 
 
 def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobResult:
+    demo, record, failed = _simulate_demo(job, ctx, emit)
+    if failed is not None:
+        return failed
     from uqvla_sim.dataset import DemonstrationWriter
 
+    writer = DemonstrationWriter(job.dataset_root, allow_mixed_suites=job.allow_mixed_suites)
+    index = writer.append(demo)
+    _mark_recorded(job, ctx, index)
+    return JobResult(job.job_id, "ok", record=record, episode_index=index)
+
+
+def _run_collect_batch(
+    batch: EpisodeBatchJob, ctx: WorkerContext, emit: EventSink, attempt: int
+) -> dict[str, JobResult]:
+    """Simulate every demonstration of ``batch``, then publish the successful ones at once."""
+    from uqvla_sim.dataset import DemonstrationWriter
+
+    results: dict[str, JobResult] = {}
+    done: list[tuple[EpisodeJob, object, EpisodeRecord, float]] = []
+    for job in batch.episodes:
+        start = time.perf_counter()
+        try:
+            demo, record, failed = _simulate_demo(job, ctx, emit)
+        except Exception as exc:  # noqa: BLE001 - one demo's failure is that demo's result
+            demo, record, failed = (
+                None,
+                None,
+                _failed(job, getattr(exc, "code", "") or "INTERNAL", exc),
+            )
+        if failed is not None:
+            failed.wall_s = time.perf_counter() - start
+            results[job.job_id] = failed
+        else:
+            done.append((job, demo, record, time.perf_counter() - start))
+    if done:
+        first = batch.episodes[0]
+        writer = DemonstrationWriter(
+            first.dataset_root, allow_mixed_suites=first.allow_mixed_suites
+        )
+        indices = writer.append_many([demo for _, demo, _, _ in done])
+        for (job, _, record, wall), index in zip(done, indices, strict=True):
+            try:
+                _mark_recorded(job, ctx, index)
+                result = JobResult(job.job_id, "ok", record=record, episode_index=index)
+            except ServiceUnavailable as exc:
+                result = _failed(job, "UNAVAILABLE", exc)
+            result.wall_s = wall
+            results[job.job_id] = result
+    for job in batch.episodes:
+        r = results[job.job_id]
+        r.task_id, r.attempts, r.worker = job.task_id, attempt, worker_name()
+    return {job.job_id: results[job.job_id] for job in batch.episodes}
+
+
+def _simulate_demo(
+    job: EpisodeJob, ctx: WorkerContext, emit: EventSink
+) -> tuple[object, EpisodeRecord, JobResult | None]:
+    """The expert's demonstration (retried with fresh seeds), or the failure to report."""
     env = ctx.env(job)
     demo = record = None
     for k in range(job.expert_attempts):
@@ -348,19 +423,26 @@ def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobRes
         if demo.success:
             break
     if not demo.success and not job.keep_failed:
-        return JobResult(
-            job.job_id,
-            "failed",
-            record=record,
-            error={
-                "type": "ExpertFailed",
-                "code": "EXPERT_FAILED",
-                "message": f"the scripted expert did not succeed on {job.task_id} "
-                f"init state {job.init_state_id} in {job.expert_attempts} attempts",
-            },
+        return (
+            demo,
+            record,
+            JobResult(
+                job.job_id,
+                "failed",
+                record=record,
+                error={
+                    "type": "ExpertFailed",
+                    "code": "EXPERT_FAILED",
+                    "message": f"the scripted expert did not succeed on {job.task_id} "
+                    f"init state {job.init_state_id} in {job.expert_attempts} attempts",
+                },
+            ),
         )
-    writer = DemonstrationWriter(job.dataset_root, allow_mixed_suites=job.allow_mixed_suites)
-    index = writer.append(demo)
+    return demo, record, None
+
+
+def _mark_recorded(job: EpisodeJob, ctx: WorkerContext, index: int) -> None:
+    """Tell the service that the query's demonstration is published (query jobs only)."""
     if job.query_id and job.service:
         client = ctx.client(job)
         call_service(
@@ -369,7 +451,6 @@ def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobRes
             job.runner.retry,
             where=job.service,
         )
-    return JobResult(job.job_id, "ok", record=record, episode_index=index)
 
 
 def _failed(job: EpisodeJob | CallJob, code: str, exc: BaseException) -> JobResult:

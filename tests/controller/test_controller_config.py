@@ -49,6 +49,8 @@ def test_paper_config_has_the_paper_hyperparameters() -> None:
         ({"training": {"lam": 1.5}}, "training.lam"),
         ({"service": {"address": "localhost:50051"}}, "service.address"),
         ({"bogus": 1}, "bogus"),
+        ({"executor": {"demos_per_append": 0}}, "executor.demos_per_append"),
+        ({"training": {"fused_optimizer": "maybe"}}, "training.fused_optimizer"),
     ],
 )
 def test_bad_values_name_the_field(over: dict, field: str) -> None:
@@ -111,3 +113,13 @@ def test_amf_is_an_arm_and_its_prefill_must_fit_one_round() -> None:
     with pytest.raises(ValidationError, match=r"arms\.0\.strategy: 'amf' prefills"):
         ExperimentConfig.model_validate(_minimal(arms=arms, queries_per_round=3))
     assert "amf" in [a.strategy for a in load_config(CONFIGS / "smoke.yaml").arms]
+
+
+def test_training_settings_reach_the_trainer() -> None:
+    from uqvla.controller.training import train_config
+
+    cfg = ExperimentConfig.model_validate(_minimal())
+    assert cfg.training.fused_optimizer and cfg.executor.demos_per_append == 8
+    assert train_config(cfg, 10, 3).fused_optimizer
+    loop = ExperimentConfig.model_validate(_minimal(training={"fused_optimizer": False}))
+    assert not train_config(loop, 10, 3).fused_optimizer

@@ -172,6 +172,33 @@ def test_training_is_seeded_and_warm_starts(tables) -> None:
     assert torch.equal(before["action_norm.mean"], a.action_norm.mean)  # stats fixed on warm start
 
 
+def test_fused_adamw_matches_the_per_tensor_loop_and_is_deterministic(tables) -> None:
+    """The fused kernel (the default) is the same AdamW update up to float rounding, and gives
+    the same weights on every run and at any thread count (its kernel is elementwise)."""
+    pre, new = tables
+    cfg = dataclasses.replace(LOW, cameras=("wrist",), image_size=(16, 16), cnn_channels=(4, 8))
+    assert FAST.fused_optimizer
+    trained = {}
+    for name, fused, threads in (("loop", False, 1), ("fused", True, 1), ("fused2", True, 2)):
+        member = new_member(cfg, [pre], seed=0)
+        config = dataclasses.replace(FAST, fused_optimizer=fused, num_threads=threads)
+        opt, _ = make_optimizer(member, 1e-3, 0.0, 1, 10, fused=fused)
+        assert opt.defaults["fused"] is (True if fused else None)
+        trained[name] = (train_member(member, pre, new, config), member.state_dict())
+    (loop, w_loop), (fused, w_fused), (fused2, w_fused2) = trained.values()
+    np.testing.assert_allclose(fused.losses, loop.losses, rtol=1e-3, atol=1e-4)
+    changed = 0
+    for key, value in w_loop.items():
+        np.testing.assert_allclose(w_fused[key], value, rtol=1e-3, atol=1e-4, err_msg=key)
+        changed += not torch.equal(w_fused[key], value)
+    assert changed > 0  # really the other kernel: the rounding differs somewhere
+    again = new_member(cfg, [pre], seed=0)
+    assert np.array_equal(train_member(again, pre, new, FAST).losses, fused.losses)
+    assert all(torch.equal(v, again.state_dict()[k]) for k, v in w_fused.items())
+    # thread counts change the matmuls' rounding, not the optimizer's: loss curves stay close
+    np.testing.assert_allclose(fused2.losses, fused.losses, rtol=1e-3, atol=1e-4)
+
+
 @pytest.mark.slow
 def test_low_dim_training_beats_trivial_baselines(tables) -> None:
     pre, _ = tables

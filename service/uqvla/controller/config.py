@@ -140,6 +140,11 @@ class TrainingConfig(_Frozen):
     warmup_steps: int = Field(200, ge=0)
     lam: float = Field(0.5, ge=0.0, le=1.0, description="P(sample from D_pre), eq. 14")
     threads: int = Field(1, ge=1)
+    fused_optimizer: bool = Field(
+        True,
+        description="torch's fused AdamW kernel (~1.5x faster steps on the CPU, equal up to "
+        "float rounding); false: the per-tensor loop runs before it used",
+    )
     parallel_members: bool = Field(
         True,
         description="train each member as its own executor job (in parallel); false: one "
@@ -243,6 +248,12 @@ class ExecutorConfig(_Frozen):
         ge=1,
         description="K: rollout environments a worker steps in lockstep, their act calls "
         "scored in one engine pass (1 = one episode at a time)",
+    )
+    demos_per_append: int = Field(
+        8,
+        ge=1,
+        description="most demonstrations a worker simulates and then publishes with one "
+        "dataset append (appends are serialised and cost ~1 s each; 1 = one per demo)",
     )
     overlap_arms: bool = Field(
         False,

@@ -58,6 +58,7 @@ def train_config(config: ExperimentConfig, steps: int, seed: int) -> TrainConfig
         lam=t.lam,
         seed=seed,
         num_threads=t.threads,
+        fused_optimizer=t.fused_optimizer,
         progress=True,
     )
 

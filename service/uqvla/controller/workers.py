@@ -101,16 +101,35 @@ class Workers:
             return self._run(self._local(), jobs, desc)
         k = self.config.envs_per_worker
         if k > 1 and all(j.mode in ("evaluate", "calibrate") for j in jobs):
-            return self._run_batched(jobs, k, desc)
+            n = min(self.config.workers, len(jobs))
+            batches = [
+                EpisodeBatchJob(safe_id(f"batch{i}-{jobs[i].job_id}"), tuple(jobs[i::n]), slots=k)
+                for i in range(n)
+            ]
+            return self._run_batched(jobs, batches, desc)
+        size = self.demos_per_append(jobs)
+        if size > 1:
+            batches = [
+                EpisodeBatchJob(safe_id(f"demos-{jobs[i].job_id}"), tuple(jobs[i : i + size]))
+                for i in range(0, len(jobs), size)
+            ]
+            return self._run_batched(jobs, batches, desc)
         return self._run(self._ensure(), jobs, desc)
 
-    def _run_batched(self, jobs: Sequence[EpisodeJob], k: int, desc: str) -> dict[str, JobResult]:
-        """Rollouts dealt round-robin to one batch per worker, each stepping ``k`` envs."""
-        n = min(self.config.workers, len(jobs))
-        batches = [
-            EpisodeBatchJob(safe_id(f"batch{i}-{jobs[i].job_id}"), tuple(jobs[i::n]), slots=k)
-            for i in range(n)
-        ]
+    def demos_per_append(self, jobs: Sequence[EpisodeJob]) -> int:
+        """Demonstrations per batch (one append each): enough batches to keep every worker
+        busy twice over (so the last ones overlap other workers' appends), at most
+        ``executor.demos_per_append``; 1 when the jobs are not all demonstrations of one
+        dataset."""
+        if not all(j.mode == "collect" for j in jobs) or len({j.dataset_root for j in jobs}) > 1:
+            return 1
+        per_worker_twice = -(-len(jobs) // (2 * self.config.workers))
+        return max(1, min(self.config.demos_per_append, per_worker_twice))
+
+    def _run_batched(
+        self, jobs: Sequence[EpisodeJob], batches: Sequence[EpisodeBatchJob], desc: str
+    ) -> dict[str, JobResult]:
+        """``batches`` of ``jobs`` on the executor; one result per job, in job order."""
         out: dict[str, JobResult] = {}
         for batch_id, result in self._run(self._ensure(), batches, desc).items():
             batch = next(b for b in batches if b.job_id == batch_id)

@@ -8,9 +8,19 @@ import torch
 
 
 def make_optimizer(
-    model: torch.nn.Module, lr: float, weight_decay: float, warmup_steps: int, total_steps: int
+    model: torch.nn.Module,
+    lr: float,
+    weight_decay: float,
+    warmup_steps: int,
+    total_steps: int,
+    *,
+    fused: bool = False,
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
-    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
+    """``fused``: torch's one-kernel AdamW. On the CPU, torch's default is the per-tensor loop,
+    which spent ~40 % of a default-policy step (docs/benchmarks.md, "Training step"); the
+    fused kernel gives the same update up to float rounding (last-bit differences)."""
+    kwargs = {"fused": True} if fused else {}
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, **kwargs)
 
     def factor(step: int) -> float:
         if step < warmup_steps:

@@ -40,6 +40,10 @@ class TrainConfig:
     # from more, and on a loaded machine extra spinning threads made steps ~20x slower.
     # None leaves torch's setting alone.
     num_threads: int | None = 1
+    # torch's fused AdamW kernel: ~1.5x the steps per second of the default per-tensor loop on
+    # the CPU for these small models (the optimizer was ~40 % of a step); equal to it up to
+    # float rounding. False gives the per-tensor loop (results of runs made before it).
+    fused_optimizer: bool = True
 
     def __post_init__(self) -> None:
         if self.steps < 0 or self.batch_size < 1 or self.samples_per_obs < 1:
@@ -110,7 +114,12 @@ def train_member(
     batches = MixtureBatches(pre, new, policy.config, config.lam, config.seed)
     gen = torch.Generator().manual_seed(config.seed + 7_919)
     opt, sched = make_optimizer(
-        policy, config.lr, config.weight_decay, config.warmup_steps, config.steps
+        policy,
+        config.lr,
+        config.weight_decay,
+        config.warmup_steps,
+        config.steps,
+        fused=config.fused_optimizer,
     )
     policy.train()
     losses = np.zeros(config.steps, np.float32)
