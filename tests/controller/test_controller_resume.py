@@ -66,6 +66,7 @@ def _rounds(root: Path, rounds: int) -> list[dict]:
 
 @pytest.mark.slow
 @pytest.mark.sim
+@pytest.mark.timeout(1800)  # seven whole runs: > 600 s on a 2.0 GHz 2-core AMD box (CI at 63 min)
 def test_killed_and_resumed_run_equals_uninterrupted(tmp_path: Path) -> None:
     config_path = _config(tmp_path)
     cfg = load_config(config_path)

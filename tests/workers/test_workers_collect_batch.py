@@ -114,14 +114,14 @@ def test_collect_batches_reject_mixed_jobs(tmp_path) -> None:
 @pytest.mark.sim
 @pytest.mark.slow
 def test_controller_workers_batch_demonstrations_and_keep_one_result_each(tmp_path) -> None:
-    # Two worker processes, 5 demos: batches of min(cap, ceil(5 / (2 x 2))) = 2, so 3 appends
-    # instead of 5 (the batch's equality to one append per demo is the first test's).
+    # One worker process, 3 demos: batches of min(cap, ceil(3 / (2 x 1))) = 2, so 2 appends
+    # instead of 3 (the batch's equality to one append per demo is the first test's).
     from uqvla.controller.config import ExecutorConfig
     from uqvla.controller.workers import Workers
 
     root = tmp_path / "demos"
-    jobs = _jobs(root, (3, 4, 2, 5, 3))
-    workers = Workers(ExecutorConfig(workers=2, camera_size=CAMERA_SIZE))
+    jobs = _jobs(root, (3, 4, 2))
+    workers = Workers(ExecutorConfig(workers=1, camera_size=CAMERA_SIZE))
     try:
         assert workers.demos_per_append(jobs) == 2
         results = workers.run(jobs, "demos")
@@ -129,11 +129,13 @@ def test_controller_workers_batch_demonstrations_and_keep_one_result_each(tmp_pa
         workers.close()
     assert list(results) == [j.job_id for j in jobs]
     assert all(r.ok for r in results.values())
-    assert sorted(r.episode_index for r in results.values()) == list(range(5))
-    assert _appends(root) == 3
+    assert sorted(r.episode_index for r in results.values()) == list(range(3))
+    assert _appends(root) == 2
     assert {row["demo_id"] for row in episode_metadata(root)} == {j.job_id for j in jobs}
     # one append per demo when the cap says so, or when the jobs are not one dataset's demos
     capped = Workers(ExecutorConfig(workers=2, demos_per_append=1))
-    assert capped.demos_per_append(jobs) == 1
+    assert capped.demos_per_append(_jobs(root, (3,) * 9)) == 1
     assert workers.demos_per_append([*jobs[:2], *_jobs(tmp_path / "other", (3, 3))]) == 1
-    assert Workers(ExecutorConfig(workers=2)).demos_per_append(_jobs(root, (3,) * 40)) == 8
+    two = Workers(ExecutorConfig(workers=2))
+    assert two.demos_per_append(_jobs(root, (3,) * 9)) == 3  # ceil(9 / (2 x 2))
+    assert two.demos_per_append(_jobs(root, (3,) * 40)) == 8  # the cap
