@@ -14,19 +14,21 @@
 # only the small study's pretrain tasks of these skills (lift, in-bin, stack; can_on_square for
 # the can), 5 demos each; the policy and service settings are small.yaml's, with fewer steps.
 #
-# Cost: D_pre 39 demos (5 per pretrain task + 1 per target; ~2 s each on 2 workers, as appends
-# to one LeRobot dataset are serialised), pretraining 2 x 4000 steps (~1 min), 5 evaluations x
-# 12 rollouts, fine-tuning and collection, failure (N = 2 of at most 6 tries, 10 test rollouts
+# Cost: D_pre 39 demos (5 per pretrain task + 1 per target; published in batches of up to 8
+# per append, executor.demos_per_append), pretraining 2 x 4000 steps, 5 evaluations x 12
+# rollouts, fine-tuning and collection, failure (N = 2 of at most 6 tries, 10 test rollouts
 # per task; ACE is left out of the failure rollouts because its 32 samples dominate an act).
-# Measured on a fresh clone, `UQVLA_DEMO_EXIT=1 bash scripts/main.sh` under /usr/bin/time -v on
-# the 2-core development machine with nothing else running: 11 min 16 s wall in all, of which
-# setup 3 min 45 s and the job 7 min 31 s; 807 s user + 199 s sys CPU. Over the 10-min target.
-# The previous sizes (8 D_pre demos per task, 6000 pretraining steps, 4 evaluation rollouts,
-# ACE in the failure rollouts) took 7 min 56 s after setup.
+# Measured on a fresh clone, `UQVLA_DEMO_EXIT=1 bash scripts/main.sh` under /usr/bin/time -v,
+# nothing else running:
+# - 2026-12-23 machine (AMD EPYC 2.0 GHz, AVX2; ~2.7x slower than the earlier one): 23 min 54 s
+#   wall (setup ~3.5 min, D_pre 2 min 39 s, pretraining ~1 min 50 s), 2,310 s user + 83 s sys;
+# - earlier machine, before the fused optimizer and batched appends: 11 min 16 s (setup
+#   3 min 45 s, the job 7 min 31 s). Over the 10-min target on both.
 #
-# Numbers of that run (1 seed, 4 tasks: noise, not a ranking; a second run gave the same):
-# calibration -Spearman VFD -0.53 [-0.63, -0.32]; failure detection kept 3 tasks (40 test
-# rollouts, 23 failures), VFD accuracy 0.82 [0.71, 0.92], TPR 0.89, TWA 0.73.
+# Numbers of the 2026-12-23 run (1 seed, 4 tasks: noise, not a ranking): calibration
+# -Spearman VFD -0.53 [-0.63, -0.32]; failure detection kept 3 tasks (40 test rollouts),
+# VFD accuracy 0.83 [0.75, 0.92], TPR 0.89, TWA 0.74 (before the fused optimizer, twice:
+# 0.82 [0.71, 0.92], TPR 0.89, TWA 0.73).
 #
 # Check that these tasks give defined numbers: the small study's own manifests and failure
 # rollouts, reported over just these four tasks (`uqvla report` on a copy with target_tasks cut
