@@ -83,7 +83,7 @@ def main() -> None:
             len(jobs) - 1,
             appends,
             episodes,
-            workers.demos_per_append(jobs[1:]),
+            workers.demo_batch_size(jobs[1:]),
         )
     print(f"{len(tasks)} tasks x {args.per_task} demos, {args.workers} workers (after 1 warm-up)")
     for name, (wall, ok, n, appends, _, size) in rows.items():

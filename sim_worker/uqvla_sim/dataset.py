@@ -522,8 +522,8 @@ def episode_metadata(root: str | Path) -> list[dict]:
     keep = [keys.EPISODE_INDEX, keys.LENGTH, "tasks", *keys.EPISODE_COLUMNS]
     rows = []
     # The shards read directly: LeRobot's load_episodes goes through datasets.from_parquet,
-    # which rebuilds an Arrow cache and cost ~1.5 s per call on a 40-episode dataset (every
-    # append and every training-table load calls this); these reads take milliseconds.
+    # which rebuilds an Arrow cache: ~1.5 s per call measured on a 7-episode dataset (every
+    # append and every training-table load calls this), against ~0.1 s for these reads.
     for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
         shard = pq.ParquetFile(path)
         cols = [c for c in keep if c in shard.schema_arrow.names]

@@ -347,15 +347,8 @@ def _run_batch(
 
 
 def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobResult:
-    demo, record, failed = _simulate_demo(job, ctx, emit)
-    if failed is not None:
-        return failed
-    from uqvla_sim.dataset import DemonstrationWriter
-
-    writer = DemonstrationWriter(job.dataset_root, allow_mixed_suites=job.allow_mixed_suites)
-    index = writer.append(demo)
-    _mark_recorded(job, ctx, index)
-    return JobResult(job.job_id, "ok", record=record, episode_index=index)
+    """One demonstration: a batch of one (run_job fills in attempts, worker and wall time)."""
+    return _run_collect_batch(EpisodeBatchJob(job.job_id, (job,)), ctx, emit, attempt=1)[job.job_id]
 
 
 def _run_collect_batch(

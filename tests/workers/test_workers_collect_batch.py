@@ -123,7 +123,7 @@ def test_controller_workers_batch_demonstrations_and_keep_one_result_each(tmp_pa
     jobs = _jobs(root, (3, 4, 2))
     workers = Workers(ExecutorConfig(workers=1, camera_size=CAMERA_SIZE))
     try:
-        assert workers.demos_per_append(jobs) == 2
+        assert workers.demo_batch_size(jobs) == 2
         results = workers.run(jobs, "demos")
     finally:
         workers.close()
@@ -134,8 +134,8 @@ def test_controller_workers_batch_demonstrations_and_keep_one_result_each(tmp_pa
     assert {row["demo_id"] for row in episode_metadata(root)} == {j.job_id for j in jobs}
     # one append per demo when the cap says so, or when the jobs are not one dataset's demos
     capped = Workers(ExecutorConfig(workers=2, demos_per_append=1))
-    assert capped.demos_per_append(_jobs(root, (3,) * 9)) == 1
-    assert workers.demos_per_append([*jobs[:2], *_jobs(tmp_path / "other", (3, 3))]) == 1
+    assert capped.demo_batch_size(_jobs(root, (3,) * 9)) == 1
+    assert workers.demo_batch_size([*jobs[:2], *_jobs(tmp_path / "other", (3, 3))]) == 1
     two = Workers(ExecutorConfig(workers=2))
-    assert two.demos_per_append(_jobs(root, (3,) * 9)) == 3  # ceil(9 / (2 x 2))
-    assert two.demos_per_append(_jobs(root, (3,) * 40)) == 8  # the cap
+    assert two.demo_batch_size(_jobs(root, (3,) * 9)) == 3  # ceil(9 / (2 x 2))
+    assert two.demo_batch_size(_jobs(root, (3,) * 40)) == 8  # the cap

@@ -143,7 +143,7 @@ class TrainingConfig(_Frozen):
     fused_optimizer: bool = Field(
         True,
         description="torch's fused AdamW kernel (~1.5x faster steps on the CPU, equal up to "
-        "float rounding); false: the per-tensor loop runs before it used",
+        "float rounding); false: torch's per-tensor loop, which earlier runs used",
     )
     parallel_members: bool = Field(
         True,

@@ -107,7 +107,7 @@ class Workers:
                 for i in range(n)
             ]
             return self._run_batched(jobs, batches, desc)
-        size = self.demos_per_append(jobs)
+        size = self.demo_batch_size(jobs)
         if size > 1:
             batches = [
                 EpisodeBatchJob(safe_id(f"demos-{jobs[i].job_id}"), tuple(jobs[i : i + size]))
@@ -116,7 +116,7 @@ class Workers:
             return self._run_batched(jobs, batches, desc)
         return self._run(self._ensure(), jobs, desc)
 
-    def demos_per_append(self, jobs: Sequence[EpisodeJob]) -> int:
+    def demo_batch_size(self, jobs: Sequence[EpisodeJob]) -> int:
         """Demonstrations per batch (one append each): enough batches to keep every worker
         busy twice over (so the last ones overlap other workers' appends), at most
         ``executor.demos_per_append``; 1 when the jobs are not all demonstrations of one

@@ -17,7 +17,7 @@ def make_optimizer(
     fused: bool = False,
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
     """``fused``: torch's one-kernel AdamW. On the CPU, torch's default is the per-tensor loop,
-    which spent ~40 % of a default-policy step (docs/benchmarks.md, "Training step"); the
+    which spent ~40 % of a default-policy step (docs/benchmarks.md, "Member training step"); the
     fused kernel gives the same update up to float rounding (last-bit differences)."""
     kwargs = {"fused": True} if fused else {}
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, **kwargs)
