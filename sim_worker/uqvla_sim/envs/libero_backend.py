@@ -42,6 +42,7 @@ from uqvla_sim.envs.robosuite_base import (
     preserved_global_rng,
     render_camera,
 )
+from uqvla_sim.envs.robosuite_stepping import step_control
 
 __all__ = [
     "LIBERO_CAMERAS",
@@ -271,7 +272,7 @@ class LiberoEnv:
             gripper.current_action = np.zeros_like(gripper.current_action)
             self._env.set_init_state(self.init_states[init_state_id])
             for _ in range(SETTLE_STEPS):
-                self._env.step(SETTLE_ACTION)
+                step_control(self.env, SETTLE_ACTION)
         self._steps = 0
         self._init_state_id = int(init_state_id)
         self._expert_seed = int(init_state_id if expert_seed is None else expert_seed)
@@ -337,7 +338,7 @@ class LiberoEnv:
             raise ValueError(f"action: expected shape ({ACTION_DIM},), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError("action: contains NaN or inf")
-        self._env.step(np.clip(a, -1.0, 1.0))
+        step_control(self.env, np.clip(a, -1.0, 1.0))
         self._steps += 1
         return StepResult(success=self.success(), info={"step": self._steps})
 

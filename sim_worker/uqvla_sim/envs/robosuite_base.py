@@ -20,6 +20,7 @@ from uqvla_sim.env_api import ACTION_DIM, CONTROL_HZ, FEATURE_DIM, StepResult, T
 from uqvla_sim.envs.experts import Expert, RobotView
 from uqvla_sim.envs.geometry import quat_xyzw_to_axis_angle
 from uqvla_sim.envs.init_states import InitStatePool, load_or_generate
+from uqvla_sim.envs.robosuite_stepping import step_control
 
 ROBOSUITE_CAMERAS = {"agentview": "agentview", "wrist": "robot0_eye_in_hand"}
 
@@ -165,7 +166,7 @@ class RobosuiteSimEnv(abc.ABC):
             hold = np.zeros(ACTION_DIM)
             hold[-1] = -1.0
             for _ in range(10):
-                self.env.step(hold)
+                step_control(self.env, hold)
         state = np.array(self.env.sim.get_state().flatten(), dtype=np.float64)
         state[0] = 0.0  # time starts at zero on every restore
         return state, np.array(self.robot.gripper.current_action, dtype=np.float64)
@@ -243,7 +244,7 @@ class RobosuiteSimEnv(abc.ABC):
             raise ValueError(f"action: expected shape ({ACTION_DIM},), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError("action: contains NaN or inf")
-        self.env.step(np.clip(a, -1.0, 1.0))
+        step_control(self.env, np.clip(a, -1.0, 1.0))
         self._steps += 1
         return StepResult(success=self.success(), info={"step": self._steps})
 

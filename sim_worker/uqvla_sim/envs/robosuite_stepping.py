@@ -1,0 +1,87 @@
+"""robosuite 1.4's control step with one full `mj_forward` per physics substep instead of three.
+
+`MujocoEnv.step` runs, for each of its 25 substeps (20 Hz control, 2 ms physics):
+`sim.forward()`, the robot's controller (whose `update()` calls `sim.forward()` again before it
+reads the Jacobians and the mass matrix), then `sim.step()`, i.e. `mj_step`, which runs a third
+`mj_forward` before it integrates. All three forwards see the same qpos/qvel; only the actuator
+stage onwards depends on the new `ctrl`. So: forward once (the controller's own, or ours when
+the controller will not forward), write the controls, then `mj_step2` (actuation, acceleration,
+constraints, acceleration sensors, integration). `mj_forward` leaves no state behind it that a
+later call reads (warm starts are saved by the integrator, not by the forward), so the result
+is bit-identical to `env.step`: `tests/sim/test_sim_robosuite_stepping.py` compares full states
+and derived quantities step by step. About 1.45x faster per control step on this machine's CPU
+(`docs/benchmarks.md`, "Physics step").
+
+Used only where it is provably the same: the env's class keeps robosuite's `MujocoEnv.step`,
+no viewer is attached, and the integrator is one `mj_step2` implements (RK4 is not: `mj_step2`
+would fall back to Euler). Anything else takes `env.step`.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import mujoco
+import numpy as np
+
+
+def _supports_fast_step(env: Any) -> bool:
+    from robosuite.environments.base import MujocoEnv
+
+    step = getattr(type(env), "step", None)
+    # LIBERO's problem classes override `step` only to reshape 4-D OSC_POSITION actions and
+    # to recompute `done`; with 7-D actions they are MujocoEnv.step plus an unused flag.
+    step = _unwrapped_libero_step(type(env)) or step
+    return (
+        step is MujocoEnv.step
+        and getattr(env, "viewer", None) is None
+        and int(env.sim.model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
+        and all(hasattr(r.controller, "new_update") for r in env.robots)
+    )
+
+
+def _unwrapped_libero_step(cls: type) -> Any:
+    """MujocoEnv.step when `cls`'s own `step` is LIBERO's BDDLBaseDomain.step, else None.
+
+    LIBERO is looked up in sys.modules, never imported here: importing it unconfigured asks
+    for a dataset folder on stdin (the LIBERO backend configures it before it builds envs).
+    """
+    bddl = sys.modules.get("libero.libero.envs.bddl_base_domain")
+    if bddl is None or getattr(cls, "step", None) is not bddl.BDDLBaseDomain.step:
+        return None
+    from robosuite.environments.base import MujocoEnv
+
+    return MujocoEnv.step
+
+
+def step_control(env: Any, action: np.ndarray) -> None:
+    """One control step of robosuite env `env` (its returned observation dict is not built).
+
+    Observables are still updated every substep and `_post_action` still runs (rewards,
+    LIBERO's object-state tracking), exactly as in `MujocoEnv.step`.
+    """
+    fast = getattr(env, "_uqvla_fast_step", None)
+    if fast is None:
+        fast = _supports_fast_step(env)
+        env._uqvla_fast_step = fast
+    if not fast or getattr(env, "action_dim", len(action)) != len(action):
+        env.step(action)
+        return
+    if env.done:
+        raise ValueError("executing action in terminated episode")
+    env.timestep += 1
+    model, data = env.sim.model._model, env.sim.data._data
+    controllers = [robot.controller for robot in env.robots]
+    policy_step = True
+    for _ in range(int(env.control_timestep / env.model_timestep)):
+        if not all(c.new_update for c in controllers):
+            # A controller skips its own forward right after an update (a policy step straight
+            # after a reset): do the env's forward, as MujocoEnv.step does every substep.
+            mujoco.mj_forward(model, data)
+        env._pre_action(action, policy_step)
+        mujoco.mj_step2(model, data)
+        env._update_observables()
+        policy_step = False
+    env.cur_time += env.control_timestep
+    env._post_action(action)

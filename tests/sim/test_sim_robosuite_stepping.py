@@ -1,0 +1,117 @@
+"""The one-forward control step equals robosuite's `MujocoEnv.step` bit for bit.
+
+Each case resets an env to a stored initial state, runs the task's expert through robosuite's
+own `env.step` and records the actions, then resets to the same state and replays the actions
+through `step_control`. After every control step the full physics state, the derived
+quantities the controller and the observations read, robosuite's observables and the
+success flag must be equal, not close.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from uqvla_sim.envs import make_env
+from uqvla_sim.envs.robosuite_stepping import _supports_fast_step, step_control
+
+pytestmark = pytest.mark.sim
+
+DERIVED = (
+    "qpos",
+    "qvel",
+    "act",
+    "qacc",
+    "qacc_warmstart",
+    "xpos",
+    "xquat",
+    "site_xpos",
+    "qfrc_bias",
+    "actuator_force",
+    "sensordata",
+    "ctrl",
+)
+
+
+def _snapshot(sim_env) -> dict[str, np.ndarray]:
+    env = sim_env.env if hasattr(sim_env, "env") else sim_env
+    data = env.sim.data._data
+    snap = {k: np.array(getattr(data, k)) for k in DERIVED}
+    snap["time"] = np.array(data.time)
+    for name, obs in env._observables.items():
+        if obs.is_enabled() and obs.is_active() and obs.modality != "image":
+            snap[f"obs:{name}"] = np.array(obs.obs)
+    snap["proprio"] = sim_env.proprio_state()
+    snap["features"] = sim_env.features()
+    snap["success"] = np.array(sim_env.success())
+    return snap
+
+
+def _expert_run(
+    sim_env, init_state_id: int, steps: int, *, fast: bool, actions: list[np.ndarray] | None = None
+):
+    sim_env.reset(init_state_id)
+    robosuite_env = sim_env.env
+    recorded, snaps = [], []
+    for t in range(steps):
+        a = sim_env.expert_action() if actions is None else actions[t]
+        a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
+        if fast:
+            step_control(robosuite_env, a)
+        else:
+            robosuite_env.step(a)
+        sim_env._steps += 1
+        recorded.append(a)
+        snaps.append(_snapshot(sim_env))
+    return recorded, snaps
+
+
+def _assert_same(reference, fast) -> None:
+    assert len(reference) == len(fast)
+    for t, (a, b) in enumerate(zip(reference, fast, strict=True)):
+        for key in a:
+            assert np.array_equal(a[key], b[key]), f"step {t}: {key} differs"
+
+
+@pytest.mark.parametrize(
+    ("task_id", "steps"),
+    [("tabletop/lift_can", 60), ("tabletop/stack_blue_on_red", 90), ("robosuite/PickPlaceCan", 40)],
+)
+def test_fast_control_step_equals_robosuite_step(task_id, steps):
+    env = make_env(task_id, camera_size=64, render=False)
+    try:
+        assert _supports_fast_step(env.env), "the fast path must be taken for this env"
+        actions, reference = _expert_run(env, 1, steps, fast=False)
+        _, fast = _expert_run(env, 1, steps, fast=True, actions=actions)
+        _assert_same(reference, fast)
+        # The episode really moved the scene (the check is not of a robot at rest).
+        assert not np.array_equal(reference[0]["features"], reference[-1]["features"])
+    finally:
+        env.close()
+
+
+def test_an_rk4_model_takes_robosuites_own_step():
+    env = make_env("tabletop/lift_can", camera_size=64, render=False)
+    try:
+        env.env.sim.model._model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        env.env._uqvla_fast_step = None  # decide again for the changed model
+        assert not _supports_fast_step(env.env)
+        actions, reference = _expert_run(env, 2, 15, fast=False)
+        _, through_fallback = _expert_run(env, 2, 15, fast=True, actions=actions)
+        _assert_same(reference, through_fallback)
+        assert env.env._uqvla_fast_step is False
+    finally:
+        env.close()
+
+
+@pytest.mark.libero
+def test_fast_control_step_equals_robosuite_step_on_libero(libero_assets):
+    env = make_env("libero_object/0", camera_size=64, render=False)
+    try:
+        assert _supports_fast_step(env.env)
+        actions, reference = _expert_run(env, 0, 40, fast=False)
+        _, fast = _expert_run(env, 0, 40, fast=True, actions=actions)
+        _assert_same(reference, fast)
+    finally:
+        env.close()
