@@ -12,6 +12,7 @@ an image. Action chunks are built on the fly from the per-frame actions (see ``c
 from __future__ import annotations
 
 import io
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,37 @@ def _decode_images(
     return out
 
 
+def _data_table(root: Path) -> pa.Table:
+    """Every frame row of the folder's data shards, shard after shard in sorted path order."""
+    import pyarrow.parquet as pq
+
+    shards = sorted((root / "data").glob("*/*.parquet"))
+    if not shards:
+        raise FileNotFoundError(f"{root}: no data shards under data/*/*.parquet")
+    # ParquetFile.read: pq.read_table(path) goes through pyarrow.dataset discovery (slower).
+    tables = [pq.ParquetFile(path).read() for path in shards]
+    return pa.concat_tables(tables, promote_options="default")
+
+
+def _task_names(root: Path) -> list[str]:
+    """meta/tasks.parquet as a list indexed by task_index ([] when the folder has none)."""
+    import pyarrow.parquet as pq
+
+    path = root / "meta" / "tasks.parquet"
+    if not path.is_file():
+        return []
+    table = pq.ParquetFile(path).read()
+    if "task" in table.column_names:
+        names = table.column("task").to_pylist()
+    else:  # written from a DataFrame whose index had no name
+        names = [str(x) for x in table.to_pandas().index]
+    index = [int(i) for i in table.column(dataset_keys.TASK_INDEX).to_pylist()]
+    tasks = [""] * (max(index) + 1 if index else 0)
+    for name, i in zip(names, index, strict=True):
+        tasks[i] = str(name)
+    return tasks
+
+
 def load_frames(
     root: str | Path,
     *,
@@ -87,16 +119,23 @@ def load_frames(
     repo_id: str | None = None,
     progress: bool = True,
 ) -> FrameTable:
-    """Read a LeRobotDataset folder (local ``root`` only, never the hub)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    """Read a LeRobotDataset v3 folder (local ``root`` only, never the hub).
 
+    The data shards are read with pyarrow, in LeRobot's order (sorted shard paths): opening
+    the folder as a ``LeRobotDataset`` goes through ``datasets.from_parquet``, which first
+    builds an Arrow cache of every shard, ~8.7 s for D_pre of the main job (3,222 frames) in a
+    fresh process against ~0.3 s here, and each training process paid it. ``repo_id`` is
+    accepted for callers that name their dataset; nothing is looked up by it.
+    """
+    del repo_id
     root = Path(root)
-    if not (root / "meta" / "info.json").is_file():
+    info_path = root / "meta" / "info.json"
+    if not info_path.is_file():
         raise FileNotFoundError(f"{root} is not a LeRobotDataset folder (no meta/info.json)")
-    ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root, video_backend="pyav")
-    table = ds.hf_dataset.data.table  # Arrow table, no per-row transforms
+    total_episodes = int(json.loads(info_path.read_text())["total_episodes"])
+    table = _data_table(root)
     episode = _column(table, dataset_keys.EPISODE_INDEX, root).astype(np.int64)
-    published = episode < ds.meta.total_episodes  # shards of an unfinished append: not yet
+    published = episode < total_episodes  # shards of an unfinished append: not yet
     if not published.all():
         table, episode = table.filter(pa.array(published)), episode[published]
     if len(episode) and np.any(np.diff(episode) < 0):
@@ -126,11 +165,7 @@ def load_frames(
         raise ValueError(
             f"dataset {root}: missing camera feature(s) {[IMAGE_PREFIX + c for c in missing]}"
         )
-    tasks_df = ds.meta.tasks
-    tasks = [""] * (int(tasks_df[dataset_keys.TASK_INDEX].max()) + 1 if tasks_df is not None else 0)
-    if tasks_df is not None:
-        for name, idx in zip(tasks_df.index, tasks_df[dataset_keys.TASK_INDEX], strict=True):
-            tasks[int(idx)] = str(name)
+    tasks = _task_names(root)
     n = len(episode)
     return FrameTable(
         root=str(root),
