@@ -88,13 +88,14 @@ def test_smoke_experiment_end_to_end(tmp_path: Path) -> None:
             assert row["task_id"] == queries[row["query_id"]]["task_id"]
 
     failure = read_json(root / f"failure/{cfg.arms[0].name}-seed0.json")
-    assert len(failure["failure_test"]) == cfg.failure.test_rollouts_per_task * len(
-        cfg.target_tasks
-    )
-    assert all(set(r["scores"]) == set(cfg.failure.estimators) for r in failure["failure_test"])
     # calibration: until N successes per task, bounded, from its own fresh init states
     ranges = cfg.init_ranges(50)
     status = failure["calibration_status"]
+    # test rollouts only for tasks whose calibration reached N (the others are not scored)
+    calibrated = {task for task, st in status.items() if st["reached"]}
+    assert {r["task_id"] for r in failure["failure_test"]} == calibrated
+    assert len(failure["failure_test"]) == cfg.failure.test_rollouts_per_task * len(calibrated)
+    assert all(set(r["scores"]) == set(cfg.failure.estimators) for r in failure["failure_test"])
     assert set(status) == set(cfg.target_tasks)
     for task, st in status.items():
         rows = [r for r in failure["failure_calibration"] if r["task_id"] == task]

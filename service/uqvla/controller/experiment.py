@@ -153,10 +153,18 @@ def failure_rollouts(ctx: Context, seed: int) -> Path:
     calibration, status = collect_calibration(
         cfg.target_tasks, ranges["failure_calibration"], fc.calibration_successes, calibration_wave
     )
-    test = rows(
-        rollout_jobs(ctx, tag, ranges["failure_test"], mode="evaluate", estimators=fc.estimators),
-        "failure_test",
+    # A task whose calibration missed N successes is left out of every metric (report_failure),
+    # so its test rollouts would be simulated for nothing: only calibrated tasks are tested.
+    calibrated = [task for task in cfg.target_tasks if status[task]["reached"]]
+    test_jobs = rollout_jobs(
+        ctx,
+        tag,
+        ranges["failure_test"],
+        mode="evaluate",
+        estimators=fc.estimators,
+        tasks=calibrated,
     )
+    test = rows(test_jobs, "failure_test") if test_jobs else []
     write_json(
         out,
         {
