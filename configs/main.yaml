@@ -64,7 +64,7 @@ rounds: 2
 queries_per_round: 3
 members: 2
 seeds: [0]
-calibration_estimators: [vfd, gu, action_l2, ace, decu]
+calibration_estimators: [vfd, gu, action_l2, decu]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
 # threads: 1 is faster than 2 on a CPU shared with other work (docs/benchmarks.md, Controller).
 training: {pretrain_steps: 4000, finetune_steps: 400, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
