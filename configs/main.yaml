@@ -17,16 +17,20 @@
 # Cost: D_pre 39 demos (5 per pretrain task + 1 per target; published in batches of up to 8
 # per append, executor.demos_per_append), pretraining 2 x 4000 steps, 5 evaluations x 12
 # rollouts, fine-tuning and collection, failure (N = 2 of at most 6 tries, 10 test rollouts
-# per task; ACE is left out of the failure rollouts because its 32 samples dominate an act).
+# per calibrated task). ACE is left out of the evaluation and failure estimators: its 32
+# samples were ~40 % of an evaluation act (108 ms with it, ~65 ms without).
 # Measured on a fresh clone, `UQVLA_DEMO_EXIT=1 bash scripts/main.sh` under /usr/bin/time -v,
 # nothing else running:
-# - 2026-12-23 machine (AMD EPYC 2.0 GHz, AVX2; ~2.7x slower than the earlier one): 23 min 54 s
-#   wall (setup ~3.5 min, D_pre 2 min 39 s, pretraining ~1 min 50 s), 2,310 s user + 83 s sys;
+# - 2026-12-23 machine (AMD EPYC 2.0 GHz, AVX2; ~2.7x slower than the earlier one): 14 min 19 s
+#   wall (setup ~3 min; the job 11 min 14 s: D_pre 1 min 57 s, pretraining 1 min 54 s, five
+#   evaluations 31-49 s each, failure ~2.5 min), 1,293 s user + 67 s sys. Before the
+#   one-forward physics step, the pyarrow table loads, testing only calibrated tasks and
+#   dropping ACE: 23 min 54 s, with the same numbers. Over the 10-min target;
 # - earlier machine, before the fused optimizer and batched appends: 11 min 16 s (setup
-#   3 min 45 s, the job 7 min 31 s). Over the 10-min target on both.
+#   3 min 45 s, the job 7 min 31 s).
 #
-# Numbers of the 2026-12-23 run (1 seed, 4 tasks: noise, not a ranking): calibration
-# -Spearman VFD -0.53 [-0.63, -0.32]; failure detection kept 3 tasks (40 test rollouts),
+# Numbers of the 2026-12-23 runs (1 seed, 4 tasks: noise, not a ranking): calibration
+# -Spearman VFD -0.53 [-0.63, -0.32]; failure detection kept 3 tasks (30 test rollouts),
 # VFD accuracy 0.83 [0.75, 0.92], TPR 0.89, TWA 0.74 (before the fused optimizer, twice:
 # 0.82 [0.71, 0.92], TPR 0.89, TWA 0.73).
 #

@@ -138,4 +138,7 @@ def test_controller_workers_batch_demonstrations_and_keep_one_result_each(tmp_pa
     assert workers.demo_batch_size([*jobs[:2], *_jobs(tmp_path / "other", (3, 3))]) == 1
     two = Workers(ExecutorConfig(workers=2))
     assert two.demo_batch_size(_jobs(root, (3,) * 9)) == 3  # ceil(9 / (2 x 2))
-    assert two.demo_batch_size(_jobs(root, (3,) * 40)) == 8  # the cap
+    # a multiple of the workers, batches within the cap: 40 -> 6 batches of 7 (not 8+8+8 / 8+8)
+    assert two.demo_batch_size(_jobs(root, (3,) * 40)) == 7
+    assert two.demo_batch_size(_jobs(root, (3,) * 39)) == 7  # main's D_pre: 7+7+7 / 7+7+4
+    assert two.demo_batch_size(_jobs(root, (3,) * 64)) == 8  # 8 batches of the cap

@@ -117,14 +117,20 @@ class Workers:
         return self._run(self._ensure(), jobs, desc)
 
     def demo_batch_size(self, jobs: Sequence[EpisodeJob]) -> int:
-        """Demonstrations per batch (one append each): enough batches to keep every worker
-        busy twice over (so the last ones overlap other workers' appends), at most
-        ``executor.demos_per_append``; 1 when the jobs are not all demonstrations of one
-        dataset."""
+        """Demonstrations per batch (one append each); 1 when the jobs are not all
+        demonstrations of one dataset.
+
+        The batch count is a multiple of the worker count, at least two per worker (so the
+        last batches overlap other workers' appends), with batches of at most
+        ``executor.demos_per_append``. A count that is not a multiple leaves one worker a whole
+        batch to run after the other has finished: the main job's D_pre (39 demos, 2 workers)
+        went 8+8+8 / 8+7, now 7+7+7 / 7+7+4.
+        """
         if not all(j.mode == "collect" for j in jobs) or len({j.dataset_root for j in jobs}) > 1:
             return 1
-        per_worker_twice = -(-len(jobs) // (2 * self.config.workers))
-        return max(1, min(self.config.demos_per_append, per_worker_twice))
+        w, cap = self.config.workers, self.config.demos_per_append
+        batches = w * max(2, -(-len(jobs) // (w * cap)))
+        return max(1, min(cap, -(-len(jobs) // batches)))
 
     def _run_batched(
         self, jobs: Sequence[EpisodeJob], batches: Sequence[EpisodeBatchJob], desc: str
