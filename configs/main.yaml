@@ -23,9 +23,11 @@
 # nothing else running:
 # - 2026-12-23 machine (AMD EPYC 2.0 GHz, AVX2; ~2.7x slower than the earlier one): 14 min 19 s
 #   wall (setup ~3 min; the job 11 min 14 s: D_pre 1 min 57 s, pretraining 1 min 54 s, five
-#   evaluations 31-49 s each, failure ~2.5 min), 1,293 s user + 67 s sys. Before the
-#   one-forward physics step, the pyarrow table loads, testing only calibrated tasks and
-#   dropping ACE: 23 min 54 s, with the same numbers. Over the 10-min target;
+#   evaluations 31-49 s each, failure ~2.5 min), 1,293 s user + 67 s sys; again at the final
+#   commit 15 min 32 s, the same numbers, the machine ~10 % slower (identical pretraining loops
+#   104-110 s instead of 93-96 s). Before the one-forward physics step, the pyarrow table
+#   loads, testing only calibrated tasks and dropping ACE: 23 min 54 s, with the same
+#   numbers. Over the 10-min target;
 # - earlier machine, before the fused optimizer and batched appends: 11 min 16 s (setup
 #   3 min 45 s, the job 7 min 31 s).
 #
