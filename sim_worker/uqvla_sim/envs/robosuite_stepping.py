@@ -9,7 +9,7 @@ the controller will not forward), write the controls, then `mj_step2` (actuation
 constraints, acceleration sensors, integration). `mj_forward` leaves no state behind it that a
 later call reads (warm starts are saved by the integrator, not by the forward), so the result
 is bit-identical to `env.step`: `tests/sim/test_sim_robosuite_stepping.py` compares full states
-and derived quantities step by step. About 1.45x faster per control step on this machine's CPU
+and derived quantities step by step. 1.35-1.46x faster per control step on the 2026-12-23 CPU
 (`docs/benchmarks.md`, "Physics step").
 
 Used only where it is provably the same: the env's class keeps robosuite's `MujocoEnv.step`,
