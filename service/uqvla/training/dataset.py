@@ -92,21 +92,16 @@ def _data_table(root: Path) -> pa.Table:
 
 
 def _task_names(root: Path) -> list[str]:
-    """meta/tasks.parquet as a list indexed by task_index ([] when the folder has none)."""
+    """meta/tasks.parquet (a DataFrame indexed by task text) as a list indexed by task_index."""
     import pyarrow.parquet as pq
 
     path = root / "meta" / "tasks.parquet"
     if not path.is_file():
         return []
-    table = pq.ParquetFile(path).read()
-    if "task" in table.column_names:
-        names = table.column("task").to_pylist()
-    else:  # written from a DataFrame whose index had no name
-        names = [str(x) for x in table.to_pandas().index]
-    index = [int(i) for i in table.column(dataset_keys.TASK_INDEX).to_pylist()]
-    tasks = [""] * (max(index) + 1 if index else 0)
-    for name, i in zip(names, index, strict=True):
-        tasks[i] = str(name)
+    frame = pq.ParquetFile(path).read().to_pandas()  # restores the task-text index
+    tasks = [""] * (int(frame[dataset_keys.TASK_INDEX].max()) + 1 if len(frame) else 0)
+    for name, idx in zip(frame.index, frame[dataset_keys.TASK_INDEX], strict=True):
+        tasks[int(idx)] = str(name)
     return tasks
 
 
@@ -116,18 +111,15 @@ def load_frames(
     cameras: Sequence[str] = (),
     image_size: tuple[int, int] = (128, 128),
     use_features: bool = True,
-    repo_id: str | None = None,
     progress: bool = True,
 ) -> FrameTable:
     """Read a LeRobotDataset v3 folder (local ``root`` only, never the hub).
 
     The data shards are read with pyarrow, in LeRobot's order (sorted shard paths): opening
     the folder as a ``LeRobotDataset`` goes through ``datasets.from_parquet``, which first
-    builds an Arrow cache of every shard, ~8.7 s for D_pre of the main job (3,222 frames) in a
-    fresh process against ~0.3 s here, and each training process paid it. ``repo_id`` is
-    accepted for callers that name their dataset; nothing is looked up by it.
+    builds an Arrow cache of every shard: 7.4 s for D_pre of the main job (3,222 frames) in a
+    fresh process against 0.6 s here, and each training process paid it.
     """
-    del repo_id
     root = Path(root)
     info_path = root / "meta" / "info.json"
     if not info_path.is_file():

@@ -29,30 +29,29 @@ import numpy as np
 def _supports_fast_step(env: Any) -> bool:
     from robosuite.environments.base import MujocoEnv
 
-    step = getattr(type(env), "step", None)
-    # LIBERO's problem classes override `step` only to reshape 4-D OSC_POSITION actions and
-    # to recompute `done`; with 7-D actions they are MujocoEnv.step plus an unused flag.
-    step = _unwrapped_libero_step(type(env)) or step
     return (
-        step is MujocoEnv.step
+        _effective_step(type(env)) is MujocoEnv.step
         and getattr(env, "viewer", None) is None
         and int(env.sim.model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
         and all(hasattr(r.controller, "new_update") for r in env.robots)
     )
 
 
-def _unwrapped_libero_step(cls: type) -> Any:
-    """MujocoEnv.step when `cls`'s own `step` is LIBERO's BDDLBaseDomain.step, else None.
+def _effective_step(cls: type) -> Any:
+    """``cls.step``, with LIBERO's ``BDDLBaseDomain.step`` read as ``MujocoEnv.step``.
 
-    LIBERO is looked up in sys.modules, never imported here: importing it unconfigured asks
-    for a dataset folder on stdin (the LIBERO backend configures it before it builds envs).
+    LIBERO's override only reshapes 4-D OSC_POSITION actions (``step_control`` hands any action
+    of another length to ``env.step``) and recomputes ``done``, which nothing here reads.
+    LIBERO is looked up in sys.modules, never imported here: importing it unconfigured asks for
+    a dataset folder on stdin (the LIBERO backend configures it before it builds envs).
     """
+    step = getattr(cls, "step", None)
     bddl = sys.modules.get("libero.libero.envs.bddl_base_domain")
-    if bddl is None or getattr(cls, "step", None) is not bddl.BDDLBaseDomain.step:
-        return None
-    from robosuite.environments.base import MujocoEnv
+    if bddl is not None and step is bddl.BDDLBaseDomain.step:
+        from robosuite.environments.base import MujocoEnv
 
-    return MujocoEnv.step
+        return MujocoEnv.step
+    return step
 
 
 def step_control(env: Any, action: np.ndarray) -> None:
