@@ -12,7 +12,13 @@ version_of() { "$PY" -c "import importlib.metadata as m, sys; print(m.version(sy
 if gui=$(version_of opencv-python); then
     # keep the headless version lerobot chose; with no headless build yet, the same release
     headless=$(version_of opencv-python-headless || echo "$gui")
-    "$PY" -m pip uninstall -q -y opencv-python
-    "$PY" -m pip install -q --no-deps --force-reinstall "opencv-python-headless==$headless"
+    uv="$(dirname "$PY")/uv"  # setup.sh's installer, when it is there (its cache has the wheel)
+    if [ -x "$uv" ]; then
+        "$uv" pip uninstall -q --python "$PY" opencv-python
+        "$uv" pip install -q --python "$PY" --no-deps --reinstall "opencv-python-headless==$headless"
+    else
+        "$PY" -m pip uninstall -q -y opencv-python
+        "$PY" -m pip install -q --no-deps --force-reinstall "opencv-python-headless==$headless"
+    fi
 fi
 "$PY" "$(dirname "$0")/check_one_opencv.py"

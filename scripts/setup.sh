@@ -37,10 +37,22 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1' && [ "$(id -u)" = 0 ] && co
 fi
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip >/dev/null
-# --no-compile: pip would byte-compile all ~8 GB it installs, one file after another; Python
-# compiles the modules it imports on first use instead (a small part of them).
-.venv/bin/python -m pip install -q --no-compile -e ./clients -e ./sim_worker -e '.[sim,dev]'
+# The installer is uv (bootstrapped into .venv with pip): it downloads and unpacks wheels in
+# parallel and hard-links them from its cache (~/.cache/uv), so a second clone installs the
+# ~8 GB environment in under a minute instead of pip's ~3.5 min (docs/benchmarks.md, Setup).
+# uv does not read pip's config, so a configured pip index is handed over. Where uv cannot be
+# installed, pip does the same install (--no-compile: Python compiles what it imports on first
+# use instead of pip compiling all ~8 GB, one file after another).
+PACKAGES=(-e ./clients -e ./sim_worker -e '.[sim,dev]')
+if .venv/bin/python -m pip install -q uv >/dev/null 2>&1; then
+    index=$(.venv/bin/python -m pip config get global.index-url 2>/dev/null || true)
+    if [ -n "$index" ]; then export UV_DEFAULT_INDEX="$index"; fi
+    .venv/bin/uv pip install -q --python .venv/bin/python "${PACKAGES[@]}"
+else
+    echo "setup: uv could not be installed; installing with pip (slower)" >&2
+    .venv/bin/python -m pip install -q --upgrade pip >/dev/null
+    .venv/bin/python -m pip install -q --no-compile "${PACKAGES[@]}"
+fi
 # one cv2 distribution (the headless build): robosuite/hf-libero and lerobot each pull their own
 bash scripts/keep_headless_opencv.sh .venv/bin/python
 # Chromium (Debian's package) for the dashboard's browser tests; never a downloaded browser build.
