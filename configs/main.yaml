@@ -10,7 +10,7 @@
 # steps at most; 300 for in-bin). Pretraining keeps the small study's pretrain tasks of these
 # skills (lift, in-bin; can_on_square for the can), 5 demos each, plus 1 per target task.
 #
-# Cost: D_pre 28 demos (published in batches, executor.demos_per_append), pretraining 2 x 2000
+# Cost: D_pre 28 demos (published in batches, executor.demos_per_append), pretraining 2 x 3000
 # steps, one round of 3 demonstrations per arm (Random and SAVE-VFD), 3 evaluations x 9
 # rollouts, failure detection (N = 2 of at most 6 tries, 8 test rollouts per calibrated task).
 # ACE is left out of the evaluation and failure estimators: its 32 samples were ~40 % of an
@@ -47,7 +47,7 @@ seeds: [0]
 calibration_estimators: [vfd, gu, action_l2, decu]
 policy: {chunk_len: 16, cameras: [], context_dim: 64, hidden_dim: 256, num_blocks: 3}
 # threads: 1 is faster than 2 on a CPU shared with other work (docs/benchmarks.md, Controller).
-training: {pretrain_steps: 2000, finetune_steps: 400, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
+training: {pretrain_steps: 3000, finetune_steps: 400, batch_size: 64, warmup_steps: 100, lam: 0.5, threads: 1}
 evaluation: {rollouts_per_task: 3, execute_steps: 8}
 failure: {calibration_successes: 2, calibration_max_rollouts: 6, test_rollouts_per_task: 8, estimators: [vfd, gu, action_l2, decu, stac, rnd_oe]}
 service: {address: embedded, num_samples: 5, num_steps: 10}
