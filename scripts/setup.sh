@@ -55,16 +55,10 @@ else
 fi
 # one cv2 distribution (the headless build): robosuite/hf-libero and lerobot each pull their own
 bash scripts/keep_headless_opencv.sh .venv/bin/python
-# Byte-compile what the jobs import, once, two processes side by side (one per core). Neither
-# installer compiles (all ~8 GB would take minutes), so otherwise every process of the first
-# job compiles the same modules at the same time: the main job's two sim workers each compiled
-# LeRobot's dataset stack (~11 s of CPU apiece) while starting D_pre.
-(
-    export MUJOCO_GL=${MUJOCO_GL:-egl} PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-egl}
-    .venv/bin/python -c 'import lerobot.datasets.lerobot_dataset' >/dev/null 2>&1 &
-    .venv/bin/python -c 'import uqvla.controller.rounds, uqvla.server.launch, uqvla_sim.jobs, uqvla_sim.envs.tabletop, robosuite' >/dev/null 2>&1 &
-    wait
-) || true
+# Compiled modules for what the jobs import (scripts/warm_imports.sh says why): the sim
+# workers' LeRobot dataset stack, and the controller, service, workers and reports.
+bash scripts/warm_imports.sh lerobot.datasets.lerobot_dataset \
+    uqvla.cli,uqvla.controller.rounds,uqvla.controller.reports,uqvla.controller.member_training,uqvla.server.launch,uqvla_sim.jobs,uqvla_sim.envs.tabletop,robosuite,matplotlib.pyplot
 # Chromium (Debian's package) for the dashboard's browser tests; never a downloaded browser build.
 if [ "$BROWSER" = 1 ]; then bash scripts/install_browser.sh >/dev/null; fi
 echo "setup: done (.venv)"

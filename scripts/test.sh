@@ -3,6 +3,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# the test-only imports the tests' own subprocesses and workers repeat (scripts/warm_imports.sh)
+bash scripts/warm_imports.sh ray,schemathesis,hypothesis,pytest \
+    lerobot.policies.smolvla.modeling_smolvla,uqvla.policies.lerobot.member,uqvla_sim.envs.libero_backend
 export MUJOCO_GL="${MUJOCO_GL:-egl}" PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-egl}"
 bash scripts/gen_proto.sh --check
 .venv/bin/ruff check .
