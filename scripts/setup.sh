@@ -39,12 +39,13 @@ fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 # The installer is uv (bootstrapped into .venv with pip): it downloads and unpacks wheels in
 # parallel and hard-links them from its cache (~/.cache/uv), so a second clone installs the
-# ~8 GB environment in under a minute instead of pip's ~3.5 min (docs/benchmarks.md, Setup).
+# ~8 GB environment in about a minute instead of pip's ~3.5 min (103 s with its cache empty;
+# README.md, "What they cost").
 # uv does not read pip's config, so a configured pip index is handed over. Where uv cannot be
 # installed, pip does the same install (--no-compile: Python compiles what it imports on first
 # use instead of pip compiling all ~8 GB, one file after another).
 PACKAGES=(-e ./clients -e ./sim_worker -e '.[sim,dev]')
-if .venv/bin/python -m pip install -q uv >/dev/null 2>&1; then
+if .venv/bin/python -m pip install -q 'uv>=0.13,<0.14' >/dev/null 2>&1; then  # 0.13.15 measured
     index=$(.venv/bin/python -m pip config get global.index-url 2>/dev/null || true)
     if [ -n "$index" ]; then export UV_DEFAULT_INDEX="$index"; fi
     .venv/bin/uv pip install -q --python .venv/bin/python "${PACKAGES[@]}"

@@ -11,7 +11,13 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=${MUJOCO_GL:-egl} PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-egl}
+# A group that fails to import (a module renamed, say) only loses its warm-up, so setup goes
+# on, but it says which group, since the jobs would then compile those modules again.
+pids=()
 for group in "$@"; do
     env -u PYTHONDONTWRITEBYTECODE .venv/bin/python -c "import ${group}" >/dev/null 2>&1 &
+    pids+=($!)
 done
-wait
+for i in "${!pids[@]}"; do
+    wait "${pids[$i]}" || echo "warm_imports: importing ${@:$((i + 1)):1} failed; not compiled" >&2
+done
