@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     select.add_argument(
         "--strategy",
         default="save",
-        help="save, save_uniform, random, random_candidates or diversity",
+        help="selection strategy (the server's OpenAPI document lists them)",
     )
     select.add_argument("--estimator", default="vfd", help="score the strategy ranks by")
     select.add_argument(

@@ -22,7 +22,8 @@ from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-MANIFEST_FORMAT = "uqvla.round_manifest/1"
+ManifestFormat = Literal["uqvla.round_manifest/1"]  # the one spelling of the format's id
+MANIFEST_FORMAT: str = get_args(ManifestFormat)[0]
 SCHEMA = 1
 Stage = Literal["select", "collect", "train", "evaluate"]  # a round's stages, in order
 STAGES: tuple[str, ...] = get_args(Stage)
@@ -72,7 +73,7 @@ class RoundManifest(_Part):
 
     model_config = ConfigDict(extra="allow", populate_by_name=True)
 
-    format: Literal["uqvla.round_manifest/1"] = MANIFEST_FORMAT
+    format: ManifestFormat = MANIFEST_FORMAT
     schema_version: int = Field(SCHEMA, alias="schema")  # "schema" shadows a BaseModel method
     experiment: str | None = None
     run: str | None = None

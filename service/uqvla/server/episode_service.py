@@ -102,7 +102,7 @@ class EpisodeService:
     # ---- thresholds ------------------------------------------------------------------
 
     def _calibrate(self, req: pb.CalibrateRequest) -> pb.ThresholdsResponse:
-        from uqvla.metrics import calibrate_threshold  # contract 7
+        from uqvla.metrics import calibrate_threshold
 
         store = self.ctx.store
         quantile = req.quantile or 0.95

@@ -128,7 +128,7 @@ class InferenceService:
             # no score at this decision (STAC's first one): nothing to compare, no alarm
             alarm = pb.Alarm(triggered=False, threshold=threshold.threshold, calibrated=True)
         elif threshold is not None:
-            from uqvla.metrics import windowed_scores  # contract 7
+            from uqvla.metrics import windowed_scores
 
             # the window ending at this decision needs only the previous window - 1 scores
             history = (

@@ -77,7 +77,7 @@ class SelectionService:
 
     def _select(self, req, pool, strategy, estimator, candidates, excluded, scores, version):
         """The numpy part: per-task score arrays, embeddings, the strategy, the query rows."""
-        from uqvla.acquisition import select  # contract 7
+        from uqvla.acquisition import select
 
         task_rows: dict[str, list[CandidateRow]] = {}
         for c in candidates:

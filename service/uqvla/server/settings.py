@@ -129,6 +129,6 @@ class ServerSettings(BaseSettings):
             )
         if self.noise_mode not in NOISE_MODES:
             raise ValueError(
-                f"noise_mode must be two_way, one_way or shared, got {self.noise_mode!r}"
+                f"noise_mode must be one of {', '.join(NOISE_MODES)}, got {self.noise_mode!r}"
             )
         return self

@@ -32,6 +32,7 @@ from uqvla.policies.lerobot.checkpoint import load_smolvla_checkpoint, save_smol
 from uqvla.policies.lerobot.member import KIND, MEMBER_OPTIONS_FILE
 from uqvla.training.sampler import ReplayMixtureSampler
 from uqvla.training.schedule import make_optimizer
+from uqvla_client.dataset_keys import ACTION
 
 
 @dataclass(frozen=True)
@@ -100,11 +101,11 @@ def _open_dataset(root: str | Path, chunk_size: int):
     if not (root / "meta" / "info.json").is_file():
         raise FileNotFoundError(f"{root}: not a LeRobotDataset folder (no meta/info.json)")
     # The repo id is only a label here: root exists, so nothing is fetched from the hub.
-    # video_backend="pyav": contract-6 datasets store images, never videos, so the
-    # (optional, often unloadable) torchcodec backend is not probed.
+    # video_backend="pyav": uqvla datasets store images, never videos (docs/architecture.md
+    # "Dataset layout"), so the (optional, often unloadable) torchcodec backend is not probed.
     kw = {"repo_id": f"local/{root.name}", "root": root, "video_backend": "pyav"}
     fps = LeRobotDataset(**kw).fps
-    return LeRobotDataset(**kw, delta_timestamps={"action": [i / fps for i in range(chunk_size)]})
+    return LeRobotDataset(**kw, delta_timestamps={ACTION: [i / fps for i in range(chunk_size)]})
 
 
 class _Pool:
