@@ -59,8 +59,9 @@ def test_every_rpc_is_answered_by_a_service_method(server) -> None:
 
 def test_services_refuse_to_start_when_an_rpc_has_no_method(server, monkeypatch) -> None:
     s = server.services
-    monkeypatch.setattr(services_module, "RPCS", {**RPCS, "Echo": RPCS["Act"]})
-    with pytest.raises(RuntimeError, match="Echo"):
+    # a name no real RPC takes (an Echo RPC added to try the API table must not break this)
+    monkeypatch.setattr(services_module, "RPCS", {**RPCS, "Unanswered": RPCS["Act"]})
+    with pytest.raises(RuntimeError, match="Unanswered"):
         Services(s.settings, s.models, s.engine, s.store, s.bus, s.metrics)
 
 
