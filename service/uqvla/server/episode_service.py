@@ -16,7 +16,7 @@ from uqvla.server.errors import FailedPrecondition, InvalidArgument, NotFound
 from uqvla.server.models import utc_now
 from uqvla.server.scoring import ESTIMATORS
 from uqvla.server.service_context import ServiceContext, blocking, rpc
-from uqvla.server.store import ThresholdRow
+from uqvla.server.store import ThresholdRow, row_message
 from uqvla_client.v1 import uncertainty_pb2 as pb
 
 
@@ -32,18 +32,8 @@ class EpisodeService:
         if row is None:
             raise NotFound(f"no episode {episode_id!r}", field="episode_id")
         decisions = store.decisions(row.episode_id) if include_decisions else []
-        return pb.Episode(
-            episode_id=row.episode_id,
-            task_id=row.task_id,
-            status=row.status,
-            success=row.success,
-            ensemble_version=row.ensemble_version,
-            decisions=[
-                pb.Decision(
-                    step=d.step, vfd=d.vfd, scores=d.scores, alarm=d.alarm, created_at=d.created_at
-                )
-                for d in decisions
-            ],
+        return row_message(
+            pb.Episode, row, decisions=[row_message(pb.Decision, d) for d in decisions]
         )
 
     def _list(self, req: pb.ListEpisodesRequest) -> pb.ListEpisodesResponse:
@@ -169,11 +159,4 @@ class EpisodeService:
 
 
 def threshold_pb(r: ThresholdRow) -> pb.Threshold:
-    return pb.Threshold(
-        task_id=r.task_id,
-        threshold=r.threshold,
-        window=r.window,
-        estimator=r.estimator,
-        num_episodes=r.num_episodes,
-        quantile=r.quantile,
-    )
+    return row_message(pb.Threshold, r)

@@ -19,7 +19,7 @@ from uqvla.server.models import utc_now
 from uqvla.server.pool_service import PoolService
 from uqvla.server.scoring import ESTIMATORS
 from uqvla.server.service_context import ServiceContext, blocking, rpc
-from uqvla.server.store import CandidateRow, PoolRow, QueryRow
+from uqvla.server.store import CandidateRow, PoolRow, QueryRow, row_message
 from uqvla_client.v1 import uncertainty_pb2 as pb
 
 
@@ -208,12 +208,4 @@ class SelectionService:
 
 
 def query_pb(q: QueryRow) -> pb.Query:
-    return pb.Query(
-        query_id=q.query_id,
-        task_id=q.task_id,
-        candidate_id=q.candidate_id,
-        init_state_id=q.init_state_id,
-        score=q.score,
-        status=q.status,
-        instruction=q.instruction,
-    )
+    return row_message(pb.Query, q)
