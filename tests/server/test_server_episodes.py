@@ -191,3 +191,19 @@ def test_ids_with_slashes_route_over_http(http, stub):
     )
     assert closed.status_code == 200 and closed.json()["status"] == "closed"
     assert stub.GetEpisode(pb.EpisodeRequest(episode_id=episode)).status == "closed"
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "base"),
+    [
+        ("POST", "/v1/thresholds/calibrate", {"task_id": "checks", "quantile": 0.9}),
+        ("PUT", "/v1/thresholds/checks", {"threshold": 0.5}),
+    ],
+)
+@pytest.mark.parametrize(
+    ("extra", "field"), [({"window": -1}, "window"), ({"estimator": "nope"}, "estimator")]
+)
+def test_calibrate_and_set_check_window_and_estimator_alike(http, method, path, base, extra, field):
+    r = http.request(method, path, json={**base, **extra}, headers=auth_headers())
+    assert r.status_code == 400, r.text
+    assert r.json()["error"]["field"] == field

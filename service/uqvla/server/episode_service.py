@@ -98,12 +98,7 @@ class EpisodeService:
         quantile = req.quantile or 0.95
         if not 0.0 < quantile <= 1.0:
             raise InvalidArgument(f"must be in (0, 1], got {quantile}", field="quantile")
-        window = req.window or 1
-        if window < 1:
-            raise InvalidArgument(f"must be >= 1, got {window}", field="window")
-        estimator = req.estimator or "vfd"
-        if estimator not in ESTIMATORS:
-            raise InvalidArgument(f"unknown estimator {estimator!r}", field="estimator")
+        window, estimator = _window_and_estimator(req)
         episodes = [e for e in store.list_episodes(req.task_id, "closed") if e.success]
         per_task: dict[str, list[np.ndarray]] = {}
         for e in episodes:
@@ -131,12 +126,7 @@ class EpisodeService:
             raise InvalidArgument("required", field="task_id")
         if not math.isfinite(req.threshold):
             raise InvalidArgument("must be finite", field="threshold")
-        window = req.window or 1
-        if window < 1:
-            raise InvalidArgument(f"must be >= 1, got {window}", field="window")
-        estimator = req.estimator or "vfd"
-        if estimator not in ESTIMATORS:
-            raise InvalidArgument(f"unknown estimator {estimator!r}", field="estimator")
+        window, estimator = _window_and_estimator(req)
         row = ThresholdRow(req.task_id, float(req.threshold), window, estimator, 0, 0.0)
         self.ctx.store.put_threshold(row, utc_now())
         return threshold_pb(row)
@@ -160,3 +150,14 @@ class EpisodeService:
 
 def threshold_pb(r: ThresholdRow) -> pb.Threshold:
     return row_message(pb.Threshold, r)
+
+
+def _window_and_estimator(req: pb.CalibrateRequest | pb.SetThresholdRequest) -> tuple[int, str]:
+    """A threshold's window (default 1) and estimator (default vfd), checked."""
+    window = req.window or 1
+    if window < 1:
+        raise InvalidArgument(f"must be >= 1, got {window}", field="window")
+    estimator = req.estimator or "vfd"
+    if estimator not in ESTIMATORS:
+        raise InvalidArgument(f"unknown estimator {estimator!r}", field="estimator")
+    return window, estimator
