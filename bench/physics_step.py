@@ -1,6 +1,8 @@
-"""Physics per control step: robosuite's own `env.step` vs `step_control` (one forward per
-substep), side by side in one run, with the expert's actions replayed so both loops do the same
-work. Also says whether both ended in the same state bit for bit.
+"""Physics per control step, the three modes of `step_control` side by side in one run:
+robosuite's own `env.step`, one forward per substep (`one-forward`), and that plus the OSC
+substep without robosuite's Python (`osc`, the default). The expert's actions are replayed so
+every loop does the same work; the modes are interleaved, medians over the repeats. Also says
+whether every mode ended in robosuite's state bit for bit.
 
     MUJOCO_GL=egl .venv/bin/python bench/physics_step.py [--steps 80] [--repeats 3] [--libero]
 """
@@ -18,7 +20,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import numpy as np  # noqa: E402
 
 from uqvla_sim.envs import make_env  # noqa: E402
-from uqvla_sim.envs.robosuite_stepping import step_control  # noqa: E402
+from uqvla_sim.envs.robosuite_stepping import PHYSICS_STEP_ENV, PHYSICS_STEPS, step_control  # noqa: E402
 
 
 def _expert_actions(env, steps: int) -> list[np.ndarray]:
@@ -31,15 +33,14 @@ def _expert_actions(env, steps: int) -> list[np.ndarray]:
     return actions
 
 
-def _timed(env, actions, fast: bool) -> tuple[float, np.ndarray]:
+def _timed(env, actions, mode: str) -> tuple[float, np.ndarray]:
     env.reset(0)
     raw = env.env
+    os.environ[PHYSICS_STEP_ENV] = mode
+    raw._uqvla_fast_step = None  # step_control decides again, for this mode
     start = time.perf_counter()
     for a in actions:
-        if fast:
-            step_control(raw, a)
-        else:
-            raw.step(a)
+        step_control(raw, a)
     ms = (time.perf_counter() - start) / len(actions) * 1e3
     return ms, np.array(raw.sim.get_state().flatten())
 
@@ -53,20 +54,26 @@ def main() -> None:
     tasks = ["tabletop/lift_can", "tabletop/stack_blue_on_red", "robosuite/PickPlaceCan"]
     if args.libero:
         tasks.append("libero_object/0")
-    print(f"{'task':32s} {'env.step ms':>12s} {'step_control ms':>16s} {'ratio':>6s}  same state")
+    head = "".join(f"{m + ' ms':>16s}" for m in PHYSICS_STEPS)
+    print(f"{'task':32s}{head} {'robosuite/osc':>14s} {'one-forward/osc':>16s}  same state")
     for task in tasks:
         env = make_env(task, camera_size=64, render=False)
         actions = _expert_actions(env, args.steps)
-        slow, fast, same = [], [], True
+        times = {m: [] for m in PHYSICS_STEPS}
+        same = True
         for _ in range(args.repeats):
-            ms_a, end_a = _timed(env, actions, fast=False)
-            ms_b, end_b = _timed(env, actions, fast=True)
-            slow.append(ms_a)
-            fast.append(ms_b)
-            same &= bool(np.array_equal(end_a, end_b))
+            ends = {}
+            for mode in PHYSICS_STEPS:
+                ms, ends[mode] = _timed(env, actions, mode)
+                times[mode].append(ms)
+            same &= all(np.array_equal(ends["robosuite"], end) for end in ends.values())
         env.close()
-        a, b = statistics.median(slow), statistics.median(fast)
-        print(f"{task:32s} {a:12.1f} {b:16.1f} {a / b:6.2f}  {same}")
+        med = {m: statistics.median(v) for m, v in times.items()}
+        cols = "".join(f"{med[m]:16.1f}" for m in PHYSICS_STEPS)
+        print(
+            f"{task:32s}{cols} {med['robosuite'] / med['osc']:14.2f}"
+            f" {med['one-forward'] / med['osc']:16.2f}  {same}"
+        )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,12 @@ datasets), cut down from a config: the first ``--tasks`` target and pretraining 
   (``executor.overlap_arms``). Pool scores fill the selection cache in both runs (that is
   not a setting), so neither run scores a pool twice.
 
+Physics: the serial run steps robosuite with its own ``env.step``, the new run with
+``step_control``'s default (one forward per substep, the OSC substep without robosuite's
+Python). Both give the same states bit for bit, so it is not a config field; the bench sets
+``UQVLA_PHYSICS_STEP`` for the workers each run starts (``--serial-physics osc`` gives both runs
+the fast step, as the bench did before the OSC substep existed).
+
 The fused optimizer rounds differently from the per-tensor loop (last-bit differences), so the
 two runs' weights differ slightly and their selections may differ; the equality of parallel and
 serial training, and of K environments and one, is what the test suite checks, at equal settings.
@@ -84,14 +90,19 @@ def settings(base: dict, new: bool, k: int) -> dict:
     return data
 
 
-def run_once(data: dict, root: Path) -> dict:
+def run_once(data: dict, root: Path, physics: str) -> dict:
     from uqvla.controller.atomic import read_json
     from uqvla.controller.config import ExperimentConfig
     from uqvla.controller.experiment import run_experiment
+    from uqvla_sim.envs.robosuite_stepping import PHYSICS_STEP_ENV
 
     cfg = ExperimentConfig.model_validate(data)
+    os.environ[PHYSICS_STEP_ENV] = physics  # the sim workers this run starts inherit it
     start = time.perf_counter()
-    run_experiment(cfg, root)
+    try:
+        run_experiment(cfg, root)
+    finally:
+        os.environ.pop(PHYSICS_STEP_ENV, None)
     wall = time.perf_counter() - start
     stages: dict[str, list[float]] = {s: [] for s in STAGES}
     loops: list[list[float]] = []  # per round: each member's own training-loop seconds
@@ -156,6 +167,12 @@ def main() -> None:
     p.add_argument("--pretrain-demos", type=int, default=None, help="per pretraining task")
     p.add_argument("--rollouts", type=int, default=0, help="evaluation rollouts per task")
     p.add_argument("--only", choices=["serial", "new"], help="run one setting only")
+    p.add_argument(
+        "--serial-physics",
+        choices=["robosuite", "one-forward", "osc"],
+        default="robosuite",
+        help="the serial run's UQVLA_PHYSICS_STEP (the new run always takes osc)",
+    )
     p.add_argument("--out", help="folder for both runs (default: a temp folder)")
     p.add_argument("--json", help="also write the figures here")
     args = p.parse_args()
@@ -174,7 +191,9 @@ def main() -> None:
         if root.exists():
             raise SystemExit(f"{root} exists: use a new --out (the bench times fresh runs)")
         print(f"\n== {name} run ==", flush=True)
-        results[name] = run_once(settings(base, name == "new", args.k), root)
+        physics = "osc" if name == "new" else args.serial_physics
+        print(f"physics step: {physics}", flush=True)
+        results[name] = run_once(settings(base, name == "new", args.k), root, physics)
         print(f"{name}: {results[name]['wall_s']:.1f} s wall", flush=True)
     if len(results) == 2:
         serial, new = results["serial"], results["new"]

@@ -42,6 +42,14 @@ def _snapshot(sim_env) -> dict[str, np.ndarray]:
     for name, obs in env._observables.items():
         if obs.is_enabled() and obs.is_active() and obs.modality != "image":
             snap[f"obs:{name}"] = np.array(obs.obs)
+    for i, robot in enumerate(env.robots):
+        # What the controller, the robot and the gripper leave behind for later readers.
+        controller = robot.controller
+        for attr in ("ee_pos", "ee_ori_mat", "ee_pos_vel", "ee_ori_vel", "joint_pos", "joint_vel",
+                     "J_full", "mass_matrix", "torques"):
+            snap[f"robot{i}:controller.{attr}"] = np.array(getattr(controller, attr))
+        snap[f"robot{i}:torques"] = np.array(robot.torques)
+        snap[f"robot{i}:gripper.current_action"] = np.array(robot.gripper.current_action)
     snap["proprio"] = sim_env.proprio_state()
     snap["features"] = sim_env.features()
     snap["success"] = np.array(sim_env.success())
@@ -85,6 +93,10 @@ def test_fast_control_step_equals_robosuite_step(task_id, steps):
         actions, reference = _expert_run(env, 1, steps, fast=False)
         _, fast = _expert_run(env, 1, steps, fast=True, actions=actions)
         _assert_same(reference, fast)
+        assert env.env._uqvla_osc, "the OSC substep must be taken for this env"
+        # Again after a reset, which loads a new controller: the cached indices follow it.
+        _, again = _expert_run(env, 1, steps, fast=True, actions=actions)
+        _assert_same(reference, again)
         # The episode really moved the scene (the check is not of a robot at rest).
         assert not np.array_equal(reference[0]["features"], reference[-1]["features"])
     finally:
@@ -113,5 +125,6 @@ def test_fast_control_step_equals_robosuite_step_on_libero(libero_assets):
         actions, reference = _expert_run(env, 0, 40, fast=False)
         _, fast = _expert_run(env, 0, 40, fast=True, actions=actions)
         _assert_same(reference, fast)
+        assert env.env._uqvla_osc, "LIBERO's pass-through _pre_action takes the OSC substep"
     finally:
         env.close()

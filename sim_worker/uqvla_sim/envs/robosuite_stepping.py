@@ -1,5 +1,8 @@
 """robosuite 1.4's control step with one full `mj_forward` per physics substep instead of three.
 
+(And, for OSC arms, the 24 in-between substeps without robosuite's Python around the math:
+`robosuite_osc_substep`.)
+
 `MujocoEnv.step` runs, for each of its 25 substeps (20 Hz control, 2 ms physics):
 `sim.forward()`, the robot's controller (whose `update()` calls `sim.forward()` again before it
 reads the Jacobians and the mass matrix), then `sim.step()`, i.e. `mj_step`, which runs a third
@@ -9,8 +12,8 @@ the controller will not forward), write the controls, then `mj_step2` (actuation
 constraints, acceleration sensors, integration). `mj_forward` leaves no state behind it that a
 later call reads (warm starts are saved by the integrator, not by the forward), so the result
 is bit-identical to `env.step`: `tests/sim/test_sim_robosuite_stepping.py` compares full states
-and derived quantities step by step. 1.35-1.46x faster per control step on the 2026-12-23 CPU
-(`docs/benchmarks.md`, "Physics step").
+and derived quantities step by step. Per control step, `docs/benchmarks.md` ("Physics step")
+gives the measured speed of each mode of `UQVLA_PHYSICS_STEP`.
 
 Used only where it is provably the same: the env's class keeps robosuite's `MujocoEnv.step`,
 no viewer is attached, and the integrator is one `mj_step2` implements (RK4 is not: `mj_step2`
@@ -19,11 +22,29 @@ would fall back to Euler). Anything else takes `env.step`.
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
 import mujoco
 import numpy as np
+
+from uqvla_sim.envs.robosuite_osc_substep import arms_of, osc_pre_action, supports_osc_substep
+
+
+# Which implementation `step_control` runs; all three give the same states bit for bit, so this
+# is a benchmark switch, not a setting of a study (it changes no number). `robosuite`: its own
+# `env.step`; `one-forward`: one `mj_forward` per substep; `osc` (the default): in-between
+# substeps through `robosuite_osc_substep` as well. Read once per env, in the env's process.
+PHYSICS_STEP_ENV = "UQVLA_PHYSICS_STEP"
+PHYSICS_STEPS = ("robosuite", "one-forward", "osc")
+
+
+def physics_step_mode() -> str:
+    mode = os.environ.get(PHYSICS_STEP_ENV, "osc")
+    if mode not in PHYSICS_STEPS:
+        raise ValueError(f"{PHYSICS_STEP_ENV}={mode!r}: expected one of {', '.join(PHYSICS_STEPS)}")
+    return mode
 
 
 def _supports_fast_step(env: Any) -> bool:
@@ -62,8 +83,10 @@ def step_control(env: Any, action: np.ndarray) -> None:
     """
     fast = getattr(env, "_uqvla_fast_step", None)
     if fast is None:
-        fast = _supports_fast_step(env)
+        mode = physics_step_mode()
+        fast = mode != "robosuite" and _supports_fast_step(env)
         env._uqvla_fast_step = fast
+        env._uqvla_osc = fast and mode == "osc" and supports_osc_substep(env)
     if not fast or getattr(env, "action_dim", len(action)) != len(action):
         env.step(action)
         return
@@ -72,13 +95,19 @@ def step_control(env: Any, action: np.ndarray) -> None:
     env.timestep += 1
     model, data = env.sim.model._model, env.sim.data._data
     controllers = [robot.controller for robot in env.robots]
+    osc_arms = None
+    if env._uqvla_osc:
+        osc_arms = env._uqvla_osc_arms = arms_of(env, getattr(env, "_uqvla_osc_arms", None))
     policy_step = True
     for _ in range(int(env.control_timestep / env.model_timestep)):
         if not all(c.new_update for c in controllers):
             # A controller skips its own forward right after an update (a policy step straight
             # after a reset): do the env's forward, as MujocoEnv.step does every substep.
             mujoco.mj_forward(model, data)
-        env._pre_action(action, policy_step)
+        if osc_arms is not None and not policy_step:
+            osc_pre_action(env, osc_arms, action)
+        else:
+            env._pre_action(action, policy_step)
         mujoco.mj_step2(model, data)
         env._update_observables()
         policy_step = False
