@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from uqvla_sim.envs import make_env
-from uqvla_sim.envs.robosuite_stepping import _supports_fast_step, step_control
+from uqvla_sim.envs.robosuite_stepping import _supports_fast_step, physics_step_mode, step_control
 
 pytestmark = pytest.mark.sim
 
@@ -45,8 +45,17 @@ def _snapshot(sim_env) -> dict[str, np.ndarray]:
     for i, robot in enumerate(env.robots):
         # What the controller, the robot and the gripper leave behind for later readers.
         controller = robot.controller
-        for attr in ("ee_pos", "ee_ori_mat", "ee_pos_vel", "ee_ori_vel", "joint_pos", "joint_vel",
-                     "J_full", "mass_matrix", "torques"):
+        for attr in (
+            "ee_pos",
+            "ee_ori_mat",
+            "ee_pos_vel",
+            "ee_ori_vel",
+            "joint_pos",
+            "joint_vel",
+            "J_full",
+            "mass_matrix",
+            "torques",
+        ):
             snap[f"robot{i}:controller.{attr}"] = np.array(getattr(controller, attr))
         snap[f"robot{i}:torques"] = np.array(robot.torques)
         snap[f"robot{i}:gripper.current_action"] = np.array(robot.gripper.current_action)
@@ -128,3 +137,26 @@ def test_fast_control_step_equals_robosuite_step_on_libero(libero_assets):
         assert env.env._uqvla_osc, "LIBERO's pass-through _pre_action takes the OSC substep"
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("mode", ["robosuite", "one-forward"])
+def test_every_physics_step_mode_gives_robosuites_states(monkeypatch, mode):
+    env = make_env("tabletop/lift_can", camera_size=64, render=False)
+    try:
+        actions, reference = _expert_run(env, 3, 15, fast=False)
+        monkeypatch.setenv("UQVLA_PHYSICS_STEP", mode)
+        env.env._uqvla_fast_step = None  # decide again under this mode
+        _, stepped = _expert_run(env, 3, 15, fast=True, actions=actions)
+        _assert_same(reference, stepped)
+        assert env.env._uqvla_fast_step is (mode == "one-forward")
+        assert not env.env._uqvla_osc
+    finally:
+        env.close()
+
+
+def test_an_unknown_physics_step_mode_is_named(monkeypatch):
+    monkeypatch.setenv("UQVLA_PHYSICS_STEP", "fastest")
+    with pytest.raises(
+        ValueError, match=r"UQVLA_PHYSICS_STEP='fastest': expected one of robosuite"
+    ):
+        physics_step_mode()

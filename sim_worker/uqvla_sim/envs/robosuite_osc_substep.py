@@ -112,12 +112,18 @@ def _effective_pre_action(cls: type) -> Any:
 def arms_of(env: Any, cached: list[_Arm] | None) -> list[_Arm]:
     """`cached` while it still describes `env`, else fresh: robosuite's `Robot.reset` loads a new
     controller on every reset, and a hard reset builds a new sim."""
-    if cached is not None and len(cached) == len(env.robots):
-        if all(
-            a.sim is env.sim and a.robot is r and a.controller is r.controller and a.gripper is r.gripper
+    if (
+        cached is not None
+        and len(cached) == len(env.robots)
+        and all(
+            a.sim is env.sim
+            and a.robot is r
+            and a.controller is r.controller
+            and a.gripper is r.gripper
             for a, r in zip(cached, env.robots, strict=True)
-        ):
-            return cached
+        )
+    ):
+        return cached
     return [_Arm(env, robot) for robot in env.robots]
 
 
@@ -172,7 +178,9 @@ def _run_osc(arm: _Arm, model: Any, data: Any) -> np.ndarray:
         desired_wrench = np.concatenate([desired_force, desired_torque])
         decoupled_wrench = np.dot(lambda_full, desired_wrench)
     c.torques = np.dot(c.J_full.T, decoupled_wrench) + data.qfrc_bias[arm.qvel_index]
-    c.torques += nullspace_torques(c.mass_matrix, nullspace_matrix, c.initial_joint, c.joint_pos, c.joint_vel)
+    c.torques += nullspace_torques(
+        c.mass_matrix, nullspace_matrix, c.initial_joint, c.joint_pos, c.joint_vel
+    )
     c.new_update = True  # Controller.run_controller: the next substep reads the state again
     return c.torques
 

@@ -31,7 +31,6 @@ import numpy as np
 
 from uqvla_sim.envs.robosuite_osc_substep import arms_of, osc_pre_action, supports_osc_substep
 
-
 # Which implementation `step_control` runs; all three give the same states bit for bit, so this
 # is a benchmark switch, not a setting of a study (it changes no number). `robosuite`: its own
 # `env.step`; `one-forward`: one `mj_forward` per substep; `osc` (the default): in-between
