@@ -22,6 +22,28 @@ def _ylim(ax, values: list[float], pad: float = 0.05, lo: float = 0.0, hi: float
     ax.set_ylim(max(lo - 0.01, low - margin), min(hi + 0.01, high + margin))
 
 
+def readable_x_ticks(ax, values: list[float]) -> None:
+    """At most 4 x ticks, with as many decimals as their spacing needs and no more.
+
+    A saturated estimator's scores differ in the 5th or 6th significant digit (DECU: 0.693130 to
+    0.693146); matplotlib's default then writes 6 long labels into one 3-inch panel, on top of
+    each other.
+    """
+    from matplotlib.ticker import FormatStrFormatter, MaxNLocator
+
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=3))
+    if len(finite) < 2 or max(finite) == min(finite):
+        return
+    ax.set_xlim(*ax.get_xlim())  # fix the view, so the ticks below are the ones drawn
+    ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+    if len(ticks) < 2:
+        return
+    step = min(b - a for a, b in zip(ticks, ticks[1:], strict=False))
+    decimals = max(0, math.ceil(-math.log10(step) - 1e-9))
+    ax.xaxis.set_major_formatter(FormatStrFormatter(f"%.{decimals}f"))
+
+
 def _label(est: str, entry: dict) -> str:
     return f"{est} (saturated)" if entry.get("saturated") else est
 
@@ -76,7 +98,7 @@ def _calibration_scatter(plt, report: dict, path: Path) -> None:
             head += f" [{ci['low']:.2f}, {ci['high']:.2f}]"
         ax.set_title(f"{_label(est, e)}\n{head}", fontsize=8)
         _ylim(ax, [p["sr"] for p in pts])
-        ax.ticklabel_format(axis="x", useOffset=False)
+        readable_x_ticks(ax, [p["u"] for p in pts])
         ax.set_xlabel("task mean uncertainty U_k", fontsize=8)
         ax.set_ylabel("task success", fontsize=8)
     rollouts = report["config"]["evaluation"]["rollouts_per_task"]
