@@ -4,8 +4,9 @@ Of the 25 substeps of a control step, 24 are not policy steps: the controller's 
 and `RobotEnv._pre_action` only runs the OSC law and writes the controls. robosuite spends most
 of such a substep in Python around the math: name lookups per call, the Jacobian computed four
 times (twice for `jacp`, twice for `jacr`), list fancy-indexing, property chains, and the
-gripper's control range rebuilt from actuator names. Measured on the 2026-12-24 CPU, 0.9 ms per
-substep, of which `mj_forward` + `mj_step2` are ~0.25 ms (`docs/benchmarks.md`, "Physics step").
+gripper's control range rebuilt from actuator names. On the 2026-12-24 CPU a control step took
+22.9 ms (0.9 ms per substep), while `mj_forward` and `mj_step2`, timed alone, took ~0.16 and
+~0.03 ms (`docs/benchmarks.md`, "Physics step", has the modes side by side).
 
 `osc_pre_action` does the same arithmetic in the same order, on arrays of the same shapes and
 layouts, and sets the same attributes on the controller, the robot and the gripper, so every
