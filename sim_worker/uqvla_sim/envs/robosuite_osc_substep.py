@@ -23,6 +23,7 @@ interpolators, and an env whose `_pre_action` is `RobotEnv`'s (LIBERO's override
 
 from __future__ import annotations
 
+import functools
 import sys
 from typing import Any
 
@@ -149,10 +150,18 @@ def osc_pre_action(env: Any, arms: list[_Arm], action: np.ndarray) -> None:
         data.ctrl[arm.joint_actuators] = robot.torques
 
 
-def _run_osc(arm: _Arm, model: Any, data: Any) -> np.ndarray:
-    """`OperationalSpaceController.run_controller` without interpolators, term for term."""
+@functools.cache
+def _osc_math() -> tuple[Any, Any, Any]:
+    """robosuite's numba-jitted OSC functions, imported once (robosuite is imported lazily, and an
+    import statement in `_run_osc` would run on every substep)."""
     from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
 
+    return nullspace_torques, opspace_matrices, orientation_error
+
+
+def _run_osc(arm: _Arm, model: Any, data: Any) -> np.ndarray:
+    """`OperationalSpaceController.run_controller` without interpolators, term for term."""
+    nullspace_torques, opspace_matrices, orientation_error = _osc_math()
     c = arm.controller
     if c.new_update:
         _update_state(arm, model, data)
