@@ -48,7 +48,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-STAGES = ("select_s", "collect_s", "train_s", "evaluate_s")
+from study_costs import STAGES, stage_costs  # bench/ is on sys.path when run as a script
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -91,7 +92,6 @@ def settings(base: dict, new: bool, k: int) -> dict:
 
 
 def run_once(data: dict, root: Path, physics: str) -> dict:
-    from uqvla.controller.atomic import read_json
     from uqvla.controller.config import ExperimentConfig
     from uqvla.controller.experiment import run_experiment
     from uqvla_sim.envs.robosuite_stepping import PHYSICS_STEP_ENV
@@ -104,32 +104,7 @@ def run_once(data: dict, root: Path, physics: str) -> dict:
     finally:
         os.environ.pop(PHYSICS_STEP_ENV, None)
     wall = time.perf_counter() - start
-    stages: dict[str, list[float]] = {s: [] for s in STAGES}
-    loops: list[list[float]] = []  # per round: each member's own training-loop seconds
-    outcome = {}
-    for manifest in sorted((root / "runs").glob("*/round_*/manifest.json")):
-        m = read_json(manifest)
-        if m["round"] == 0:
-            continue
-        for s in STAGES:
-            if s in m.get("timings", {}):
-                stages[s].append(float(m["timings"][s]))
-        loops.append([float(x) for x in m["training"].get("member_train_s", [])])
-        outcome[f"{m['run']}/{m['round']}"] = {
-            "picks": [q["candidate_id"] for q in m["selection"]["queries"]],
-            "success": m["per_task_success"],
-            "scores_cached": m["selection"].get("scores_cached"),
-        }
-    pretrain = [
-        float(read_json(p)["training"]["seconds"]) for p in (root / "pretrain").glob("pre-*.json")
-    ]
-    return {
-        "wall_s": wall,
-        "stages": stages,
-        "member_loops_s": loops,
-        "pretrain_s": pretrain,
-        "outcome": outcome,
-    }
+    return {"wall_s": wall} | stage_costs(root)
 
 
 def _median(values: list[float]) -> float | None:
