@@ -24,9 +24,9 @@ The fused optimizer rounds differently from the per-tensor loop (last-bit differ
 two runs' weights differ slightly and their selections may differ; the equality of parallel and
 serial training, and of K environments and one, is what the test suite checks, at equal settings.
 
-It prints the medians of every round's stage timings (manifest ``timings``), pretraining and the
-wall time of each run side by side, with serial/new ratios, and whether both runs reached the
-same selections and success rates.
+It prints the medians of every round's stage timings (manifest ``timings``), pretraining, the
+wall time and the CPU seconds of each run side by side, with serial/new ratios, how busy the
+cores were, and whether both runs reached the same selections and success rates.
 
     nice -n 10 .venv/bin/python bench/study.py [--config configs/small.yaml] [--tasks 3]
         [--arms 2] [--rounds 2] [--seeds 1] [--k 4] [--out DIR] [--json out.json]
@@ -98,13 +98,21 @@ def run_once(data: dict, root: Path, physics: str) -> dict:
 
     cfg = ExperimentConfig.model_validate(data)
     os.environ[PHYSICS_STEP_ENV] = physics  # the sim workers this run starts inherit it
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), _cpu_s()
     try:
         run_experiment(cfg, root)
     finally:
         os.environ.pop(PHYSICS_STEP_ENV, None)
-    wall = time.perf_counter() - start
-    return {"wall_s": wall} | stage_costs(root)
+    wall, cpu = time.perf_counter() - start, _cpu_s() - cpu0
+    return {"wall_s": wall, "cpu_s": cpu} | stage_costs(root)
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process (controller and embedded service) and of its children that
+    have exited: run_experiment joins its sim workers and training processes before it returns,
+    so the difference around one run is that run's whole CPU use."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def _median(values: list[float]) -> float | None:
@@ -122,6 +130,7 @@ def table(serial: dict, new: dict) -> str:
         add(s.removesuffix("_s"), _median(serial["stages"][s]), _median(new["stages"][s]))
     add("pretraining (per seed)", _median(serial["pretrain_s"]), _median(new["pretrain_s"]))
     add("wall time, whole study", serial["wall_s"], new["wall_s"])
+    add("CPU seconds, whole study", serial.get("cpu_s"), new.get("cpu_s"))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -175,6 +184,11 @@ def main() -> None:
         print("\n" + table(serial, new))
         ratio = new["wall_s"] / serial["wall_s"]
         print(f"\nwall time new/serial = {ratio:.3f} (target <= 0.4)")
+        cores = os.cpu_count() or 1
+        for name, run in results.items():  # how busy the cores were: idle time left to fill
+            use = run["cpu_s"] / (run["wall_s"] * cores)
+            cpu, wall = run["cpu_s"], run["wall_s"]
+            print(f"{name}: {cpu:.0f} CPU s over {wall:.0f} s wall = {use:.0%} of {cores} cores")
         train = (_median(serial["stages"]["train_s"]) or 0) / (
             _median(new["stages"]["train_s"]) or float("inf")
         )
