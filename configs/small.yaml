@@ -14,6 +14,9 @@
 #   failure: per seed ~90 calibration (N = 3 successes, <= 12 tries) + 40 test rollouts,
 #     all 5 estimators per decision (~4.5 core-s) x 3 seeds              ~ 1,750
 #   total ~10,300 core-s on 2 cores at ~85 % use                         ~ 100 min
+# Measured on the 2026-12-24 machine (AMD EPYC 2.0 GHz, 2 cores; docs/benchmarks.md, "The resized
+# study"): a rollout costs ~6 core-s (physics 19.8 ms per control step x ~220 steps, plus act+VFD),
+# seed 0 took 94 min with both cores 97 % busy, so the 3 seeds take ~4.5-5 h there, not 100 min.
 # What the budget does not buy, said plainly: the issue aimed at >= 16 evaluation rollouts per
 # task and N = 10 calibration successes; at ~3.5 core-s per rollout that study is ~6 h here. The
 # findings therefore read most comparisons as "not resolved at this size", with intervals.
