@@ -13,26 +13,15 @@ process slow each other's steps (caches), K > 1 costs physics on a CPU service.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
+# physics_step sets MUJOCO_GL before robosuite is imported; its recorder replays the expert
+from physics_step import _expert_actions  # bench/ is on sys.path when run as a script
 
-from uqvla_sim.envs import make_env  # noqa: E402
-
-
-def _expert_actions(env, steps: int) -> list[np.ndarray]:
-    env.reset(0)
-    actions = []
-    for _ in range(steps):
-        action = np.asarray(env.expert_action(), dtype=np.float32)
-        env.step(action)
-        actions.append(action)
-    return actions
+from uqvla_sim.envs import make_env
 
 
 def _alone(env, actions: list[np.ndarray]) -> float:
@@ -75,6 +64,8 @@ def main() -> None:
         f"{args.k} envs in lockstep:       {1000 * k:.1f}  ({' '.join(f'{1000 * x:.1f}' for x in lockstep)})"
     )
     print(f"lockstep / alone = {k / a:.2f}x")
+    for env in envs:
+        env.close()
 
 
 if __name__ == "__main__":
