@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -48,7 +47,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-from study_costs import STAGES, stage_costs  # bench/ is on sys.path when run as a script
+from study_costs import STAGES, median, stage_costs  # bench/ is on sys.path as a script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -115,10 +114,6 @@ def _cpu_s() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def _median(values: list[float]) -> float | None:
-    return statistics.median(values) if values else None
-
-
 def table(serial: dict, new: dict) -> str:
     rows = [("stage (median per round)", "serial s", "new s", "serial/new")]
 
@@ -127,8 +122,8 @@ def table(serial: dict, new: dict) -> str:
         rows.append((name, f"{a:.1f}" if a is not None else "-", f"{b:.1f}" if b else "-", ratio))
 
     for s in STAGES:
-        add(s.removesuffix("_s"), _median(serial["stages"][s]), _median(new["stages"][s]))
-    add("pretraining (per seed)", _median(serial["pretrain_s"]), _median(new["pretrain_s"]))
+        add(s.removesuffix("_s"), median(serial["stages"][s]), median(new["stages"][s]))
+    add("pretraining (per seed)", median(serial["pretrain_s"]), median(new["pretrain_s"]))
     add("wall time, whole study", serial["wall_s"], new["wall_s"])
     add("CPU seconds, whole study", serial.get("cpu_s"), new.get("cpu_s"))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
@@ -186,19 +181,19 @@ def main() -> None:
         print(f"\nwall time new/serial = {ratio:.3f} (target <= 0.4)")
         cores = os.cpu_count() or 1
         for name, run in results.items():  # how busy the cores were: idle time left to fill
-            use = run["cpu_s"] / (run["wall_s"] * cores)
             cpu, wall = run["cpu_s"], run["wall_s"]
+            use = cpu / (wall * cores)
             print(f"{name}: {cpu:.0f} CPU s over {wall:.0f} s wall = {use:.0%} of {cores} cores")
-        train = (_median(serial["stages"]["train_s"]) or 0) / (
-            _median(new["stages"]["train_s"]) or float("inf")
+        train = (median(serial["stages"]["train_s"]) or 0) / (
+            median(new["stages"]["train_s"]) or float("inf")
         )
         print(f"fine-tuning both members (train stage): {train:.2f}x faster (target >= 1.8x)")
         # The stage time of the overlapped run includes waiting for the training processes
         # while the other arm's members train, and sharing the cores with its rollouts; the
         # members' own loops show the parallel gain alone: one after another (sum) vs
         # side by side (the slower one).
-        one_by_one = _median([sum(r) for r in serial["member_loops_s"] if r])
-        side_by_side = _median([max(r) for r in new["member_loops_s"] if r])
+        one_by_one = median([sum(r) for r in serial["member_loops_s"] if r])
+        side_by_side = median([max(r) for r in new["member_loops_s"] if r])
         if one_by_one and side_by_side:
             print(
                 f"members' training loops per round: {one_by_one:.1f} s one after another vs "

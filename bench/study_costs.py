@@ -8,12 +8,13 @@ Prints, for one ``uqvla run`` folder:
 - the evaluations' rollouts split into physics, service round trips and the rest, from the
   per-rollout ``physics_s`` / ``service_s`` / ``wall_s`` the sim workers record, with the
   control steps simulated;
-- how many rounds, seeds and failure-rollout files are done.
+- the failure files written so far and their rollouts.
 
-Wall time is not in the folder: a resumed run's ``status.json`` holds only its last leg. Give
-the legs' wall times from their logs with ``--legs``.
+With K > 1 lockstep slots a rollout's ``wall_s`` also covers the other slots' turns, so its
+"other" share is the wait for them, not work. Wall time is not in the folder (a resumed run's
+``status.json`` holds only its last leg): take it from the run's logs.
 
-    .venv/bin/python bench/study_costs.py RUN_DIR [--json out.json] [--legs 9300 1800]
+    .venv/bin/python bench/study_costs.py RUN_DIR [--json out.json]
 """
 
 from __future__ import annotations
@@ -23,11 +24,9 @@ import json
 import statistics
 from pathlib import Path
 
+from uqvla.controller.atomic import read_json
+
 STAGES = ("select_s", "collect_s", "train_s", "evaluate_s")
-
-
-def _read(path: Path) -> dict:
-    return json.loads(path.read_text())
 
 
 def _rollout_split(rollouts: list[dict]) -> dict[str, float]:
@@ -47,7 +46,7 @@ def stage_costs(root: str | Path) -> dict:
     outcome: dict[str, dict] = {}
     eval_rollouts: list[dict] = []
     for manifest in sorted((root / "runs").glob("*/round_*/manifest.json")):
-        m = _read(manifest)
+        m = read_json(manifest)
         if m["round"] == 0:
             continue
         for s in STAGES:
@@ -62,14 +61,14 @@ def stage_costs(root: str | Path) -> dict:
         }
     pretrain, round0 = [], []
     for p in sorted((root / "pretrain").glob("pre-*.json")):
-        state = _read(p)
+        state = read_json(p)
         pretrain.append(float(state["training"]["seconds"]))
         if "round0" in state:
             round0.append(state["round0"]["evaluation"])
     failure_files = sorted((root / "failure").glob("*.json")) if (root / "failure").is_dir() else []
     failure_rollouts = 0
     for f in failure_files:
-        data = _read(f)
+        data = read_json(f)
         failure_rollouts += len(data.get("failure_calibration", [])) + len(
             data.get("failure_test", [])
         )
@@ -86,15 +85,15 @@ def stage_costs(root: str | Path) -> dict:
     }
 
 
-def _median(values: list[float]) -> float | None:
+def median(values: list[float]) -> float | None:
     return statistics.median(values) if values else None
 
 
-def describe(costs: dict, legs: list[float] | None = None) -> str:
+def describe(costs: dict) -> str:
     lines = ["stage (per round, rounds >= 1)   median s   rounds"]
     for s in STAGES:
         vals = costs["stages"][s]
-        med = _median(vals)
+        med = median(vals)
         lines.append(
             f"  {s.removesuffix('_s'):<30} {med if med is None else round(med, 1)!s:>8}   {len(vals)}"
         )
@@ -120,21 +119,16 @@ def describe(costs: dict, legs: list[float] | None = None) -> str:
         f"failure files: {len(costs['failure_files'])} ({', '.join(costs['failure_files'])}), "
         f"{costs['failure_rollouts']} rollouts"
     )
-    if legs:
-        lines.append(
-            f"wall time: {sum(legs):.0f} s = {sum(legs) / 60:.1f} min over {len(legs)} leg(s)"
-        )
     return "\n".join(lines)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run_dir")
-    p.add_argument("--legs", type=float, nargs="*", help="wall seconds of each leg (from logs)")
     p.add_argument("--json", help="also write the figures here")
     args = p.parse_args()
     costs = stage_costs(args.run_dir)
-    print(describe(costs, args.legs))
+    print(describe(costs))
     if args.json:
         Path(args.json).write_text(json.dumps(costs, indent=2) + "\n")
 
