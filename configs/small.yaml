@@ -15,8 +15,8 @@
 #     all 5 estimators per decision (~4.5 core-s) x 3 seeds              ~ 1,750
 #   total ~10,300 core-s on 2 cores at ~85 % use                         ~ 100 min
 # Measured on the 2026-12-24 machine (AMD EPYC 2.0 GHz, 2 cores; docs/benchmarks.md, "The resized
-# study"): a rollout costs ~6 core-s (physics 19.8 ms per control step x ~220 steps, plus act+VFD),
-# seed 0 took 94 min with both cores 97 % busy, so the 3 seeds take ~4.5-5 h there, not 100 min.
+# study"): the 3 seeds took 3 h 40 min wall with both cores busy, not 100 min; a seed took 52-91
+# min as the shared VM's speed varied (physics 15-38 ms per control step for the same rollouts).
 # What the budget does not buy, said plainly: the issue aimed at >= 16 evaluation rollouts per
 # task and N = 10 calibration successes; at ~3.5 core-s per rollout that study is ~6 h here. The
 # findings therefore read most comparisons as "not resolved at this size", with intervals.
