@@ -49,6 +49,9 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from study_costs import STAGES, median, stage_costs  # bench/ is on sys.path as a script
 
+PROBE_TASK = "tabletop/lift_can"
+DRIFT_WARN = 1.15  # probes this far apart: the machine, not only the settings, changed
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -96,6 +99,7 @@ def run_once(data: dict, root: Path, physics: str) -> dict:
     from uqvla_sim.envs.robosuite_stepping import PHYSICS_STEP_ENV
 
     cfg = ExperimentConfig.model_validate(data)
+    before = speed_probe()  # outside the timed run, with the default physics step
     os.environ[PHYSICS_STEP_ENV] = physics  # the sim workers this run starts inherit it
     start, cpu0 = time.perf_counter(), _cpu_s()
     try:
@@ -103,7 +107,30 @@ def run_once(data: dict, root: Path, physics: str) -> dict:
     finally:
         os.environ.pop(PHYSICS_STEP_ENV, None)
     wall, cpu = time.perf_counter() - start, _cpu_s() - cpu0
-    return {"wall_s": wall, "cpu_s": cpu} | stage_costs(root)
+    probe = {"before_ms": before, "after_ms": speed_probe()}
+    return {"wall_s": wall, "cpu_s": cpu, "probe": probe} | stage_costs(root)
+
+
+def speed_probe(steps: int = 40, repeats: int = 3) -> float:
+    """This machine's speed now: ms per control step replaying the same expert steps of
+    PROBE_TASK with the default physics step, median of ``repeats``.
+
+    Why: on the shared VMs the same code ran the study's physics at 15-38 ms per control step on
+    the same day (seed 2 vs seed 1 of the `small` study), with no steal time reported. Both runs
+    of the bench run one after the other, so a change of machine speed between them reads as a
+    change of settings unless it is measured before and after each run.
+    """
+    from lockstep_physics import _alone  # imports physics_step, which sets MUJOCO_GL first
+    from physics_step import _expert_actions
+
+    from uqvla_sim.envs import make_env
+
+    env = make_env(PROBE_TASK, camera_size=64, render=False)
+    try:
+        actions = _expert_actions(env, steps)
+        return 1e3 * median([_alone(env, actions) for _ in range(repeats)])
+    finally:
+        env.close()
 
 
 def _cpu_s() -> float:
@@ -129,6 +156,26 @@ def table(serial: dict, new: dict) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def drift_report(serial: dict, new: dict, ratio: float) -> str:
+    """The speed probes around both runs, and the wall ratio with the machine's change taken
+    out (first order: each run's wall scaled by its mean probe, as if all work slowed alike)."""
+    probes = [serial["before_ms"], serial["after_ms"], new["before_ms"], new["after_ms"]]
+    lines = [
+        f"speed probe ({PROBE_TASK} physics, ms per control step, before/after): "
+        f"serial {probes[0]:.1f}/{probes[1]:.1f}, new {probes[2]:.1f}/{probes[3]:.1f}"
+    ]
+    slow_serial = (probes[0] + probes[1]) / 2
+    slow_new = (probes[2] + probes[3]) / 2
+    adjusted = ratio * slow_serial / slow_new
+    lines.append(f"wall time new/serial at equal machine speed ~ {adjusted:.3f}")
+    if max(probes) / min(probes) > DRIFT_WARN:
+        lines.append(
+            f"WARNING: the probes differ by {max(probes) / min(probes):.2f}x: the machine's speed "
+            "changed during the bench, so the raw ratio mixes settings and machine"
+        )
     return "\n".join(lines)
 
 
@@ -199,6 +246,7 @@ def main() -> None:
                 f"members' training loops per round: {one_by_one:.1f} s one after another vs "
                 f"{side_by_side:.1f} s side by side = {one_by_one / side_by_side:.2f}x"
             )
+        print(drift_report(serial["probe"], new["probe"], ratio))
         same = serial["outcome"] == new["outcome"]
         print(f"same selections, success rates and cache hits in both runs: {same}")
         cached = [o["scores_cached"] for o in new["outcome"].values()]
