@@ -26,7 +26,8 @@ serial training, and of K environments and one, is what the test suite checks, a
 
 It prints the medians of every round's stage timings (manifest ``timings``), pretraining, the
 wall time and the CPU seconds of each run side by side, with serial/new ratios, how busy the
-cores were, and whether both runs reached the same selections and success rates.
+cores were, the machine's speed before and after each run (``speed_probe``; the VMs drift), and
+whether both runs reached the same selections and success rates.
 
     nice -n 10 .venv/bin/python bench/study.py [--config configs/small.yaml] [--tasks 3]
         [--arms 2] [--rounds 2] [--seeds 1] [--k 4] [--out DIR] [--json out.json]
