@@ -117,9 +117,9 @@ def speed_probe(steps: int = 40, repeats: int = 3) -> float:
     PROBE_TASK with the default physics step, median of ``repeats``.
 
     Why: on the shared VMs the same code ran the study's physics at 15-38 ms per control step on
-    the same day (seed 2 vs seed 1 of the `small` study), with no steal time reported. Both runs
-    of the bench run one after the other, so a change of machine speed between them reads as a
-    change of settings unless it is measured before and after each run.
+    the same day (seed 2 vs seed 1 of the `small` study), with almost no steal time counted.
+    The bench's two runs run one after the other, so a change of machine speed between them
+    reads as a change of settings unless it is measured before and after each run.
     """
     from lockstep_physics import _alone  # imports physics_step, which sets MUJOCO_GL first
     from physics_step import _expert_actions
