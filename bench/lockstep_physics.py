@@ -2,9 +2,11 @@
 lockstep (round-robin, as a worker with ``executor.envs_per_worker: K`` steps its slots), in one
 process, interleaved, medians over the repeats.
 
-Why: in the study bench, rollouts with K = 4 recorded 34-43 ms of ``physics_s`` per control step,
-where ``bench/physics_step.py`` puts the same step at ~18 ms alone. If K live simulators per
-process slow each other's steps (caches), K > 1 costs physics on a CPU service.
+Why: in one study bench, rollouts with K = 4 recorded 34-43 ms of ``physics_s`` per control
+step, where ``bench/physics_step.py`` puts the same step at ~18 ms alone. If K live simulators
+per process slowed each other's steps (caches), K > 1 would cost physics on a CPU service. This
+bench found no such slowdown (0.88x), and a later quiet study bench recorded 17.1 ms per step at
+K = 4 against 13-17 ms in its speed probes: the 34-43 ms was the VM's speed, which drifts.
 
     MUJOCO_GL=egl .venv/bin/python bench/lockstep_physics.py [--task tabletop/lift_can] [--k 4]
         [--steps 80] [--repeats 5]
@@ -50,11 +52,15 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
     envs = [make_env(args.task, camera_size=64, render=False) for _ in range(args.k)]
-    actions = _expert_actions(envs[0], args.steps)
-    alone, lockstep = [], []
-    for _ in range(args.repeats):  # interleaved, so a change in load hits both
-        alone.append(_alone(envs[0], actions))
-        lockstep.append(_lockstep(envs, actions))
+    try:
+        actions = _expert_actions(envs[0], args.steps)
+        alone, lockstep = [], []
+        for _ in range(args.repeats):  # interleaved, so a change in load hits both
+            alone.append(_alone(envs[0], actions))
+            lockstep.append(_lockstep(envs, actions))
+    finally:
+        for env in envs:
+            env.close()
     a, k = statistics.median(alone), statistics.median(lockstep)
     print(f"{args.task}, {args.steps} expert steps, {args.repeats} repeats (ms per control step)")
     print(
@@ -64,8 +70,6 @@ def main() -> None:
         f"{args.k} envs in lockstep:       {1000 * k:.1f}  ({' '.join(f'{1000 * x:.1f}' for x in lockstep)})"
     )
     print(f"lockstep / alone = {k / a:.2f}x")
-    for env in envs:
-        env.close()
 
 
 if __name__ == "__main__":

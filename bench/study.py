@@ -172,9 +172,10 @@ def drift_report(serial: dict, new: dict, ratio: float) -> str:
     slow_new = (probes[2] + probes[3]) / 2
     adjusted = ratio * slow_serial / slow_new
     lines.append(f"wall time new/serial at equal machine speed ~ {adjusted:.3f}")
-    if max(probes) / min(probes) > DRIFT_WARN:
+    spread = max(probes) / min(probes)
+    if spread > DRIFT_WARN:
         lines.append(
-            f"WARNING: the probes differ by {max(probes) / min(probes):.2f}x: the machine's speed "
+            f"WARNING: the probes differ by {spread:.2f}x: the machine's speed "
             "changed during the bench, so the raw ratio mixes settings and machine"
         )
     return "\n".join(lines)
