@@ -183,6 +183,10 @@ class WorkerContext:
         self.max_envs = max_envs
         self._envs: OrderedDict[tuple, Any] = OrderedDict()  # least recently used first
         self._clients: dict[tuple, Any] = {}
+        # Seconds the last ``env`` call spent building (0.0: served from the cache); episodes
+        # record it as ``env_build_s``, so a study's manifests show what cache misses cost.
+        self.last_build_s = 0.0
+        self.last_key: tuple = ()
 
     @staticmethod
     def needs_render(job: Any) -> bool:
@@ -192,20 +196,27 @@ class WorkerContext:
         return True if runner is None else bool(runner.render)
 
     @classmethod
-    def env_key(cls, job: EpisodeJob, slot: int = 0) -> tuple:
+    def env_key(cls, job: EpisodeJob, instance: int = 0) -> tuple:
         return (job.task_id, job.camera_size, job.env_kwargs, cls.needs_render(job)) + (
-            (slot,) if slot else ()
+            (instance,) if instance else ()
         )
 
-    def env(self, job: EpisodeJob, slot: int = 0, keep: Collection[tuple] = ()):
-        """The cached env for the job's task; ``slot`` > 0: another instance of it (lockstep
-        rollouts step one env per slot).
+    def env(self, job: EpisodeJob, keep: Collection[tuple] = ()):
+        """A cached env for the job's task, not one of ``keep``; its key is ``last_key``.
 
-        ``keep``: keys of envs other slots are stepping right now. They are never evicted, even
-        when they are the least recently *fetched* (an env fetched at a long episode's start
-        stays in use until it ends); the cache then holds more than ``max_envs`` for a while.
+        ``keep``: keys of envs other lockstep slots are stepping right now. The job gets the
+        first instance of its task's env that is not among them (building a further instance
+        only when all are in use), so a slot refilling with a task takes whichever instance is
+        free: instances are not tied to slot numbers, which rebuilt an env whenever a task
+        came back on another slot. Envs in ``keep`` are never evicted, even when they are the
+        least recently *fetched* (an env fetched at a long episode's start stays in use until
+        it ends); the cache then holds more than ``max_envs`` for a while.
         """
-        key = self.env_key(job, slot)
+        instance = 0
+        while self.env_key(job, instance) in keep:
+            instance += 1
+        key = self.last_key = self.env_key(job, instance)
+        self.last_build_s = 0.0
         if key in self._envs:
             self._envs.move_to_end(key)
             return self._envs[key]
@@ -215,12 +226,14 @@ class WorkerContext:
         make_env = self._make_env
         if make_env is None:
             from uqvla_sim.envs import make_env  # robosuite is imported only in workers
+        start = time.perf_counter()
         self._envs[key] = make_env(
             job.task_id,
             camera_size=job.camera_size,
             render=self.needs_render(job),
             **dict(job.env_kwargs),
         )
+        self.last_build_s = time.perf_counter() - start
         return self._envs[key]
 
     def client(self, job: EpisodeJob):
@@ -276,8 +289,10 @@ def run_job(
             result = _run_collect(job, ctx, emit)
         else:
             client = ctx.client(job)
+            env = ctx.env(job)
+            build_s = ctx.last_build_s
             record = run_policy_episode(
-                ctx.env(job),
+                env,
                 client,
                 init_state_id=job.init_state_id,
                 config=job.runner,
@@ -286,6 +301,7 @@ def run_job(
                 service_address=job.service,
                 on_decision=lambda d: emit("decision", job.job_id, {"step": d.step, "vfd": d.vfd}),
             )
+            record.env_build_s = build_s
             result = JobResult(job.job_id, "ok", record=record)
     except ServiceUnavailable as exc:
         result = _failed(job, "UNAVAILABLE", exc)
@@ -305,14 +321,16 @@ def _run_batch(
     ctx.max_envs = max(ctx.max_envs, batch.slots)  # every slot's env must stay open
     client = ctx.client(batch.episodes[0])
     started: dict[int, float] = {}
+    build_s: dict[int, float] = {}
     in_use: dict[int, tuple] = {}  # slot -> key of the env its episode steps
 
     def start(job: EpisodeJob, i: int) -> Callable[[int], PolicyEpisode]:
         def make(slot: int) -> PolicyEpisode:
             started[i] = time.perf_counter()
             keep = {k for s, k in in_use.items() if s != slot}
-            env = ctx.env(job, slot, keep=keep)
-            in_use[slot] = ctx.env_key(job, slot)
+            env = ctx.env(job, keep=keep)
+            build_s[i] = ctx.last_build_s
+            in_use[slot] = ctx.last_key
             return PolicyEpisode(
                 env,
                 job.init_state_id,
@@ -339,6 +357,7 @@ def _run_batch(
             code = "UNAVAILABLE" if isinstance(outcome, ServiceUnavailable) else None
             result = _failed(job, code or getattr(outcome, "code", "") or "INTERNAL", outcome)
         else:
+            outcome.env_build_s = build_s.get(i, 0.0)
             result = JobResult(job.job_id, "ok", record=outcome)
         result.task_id, result.attempts, result.worker = job.task_id, attempt, worker_name()
         result.wall_s = time.perf_counter() - started.get(i, time.perf_counter())
@@ -399,6 +418,7 @@ def _simulate_demo(
 ) -> tuple[object, EpisodeRecord, JobResult | None]:
     """The expert's demonstration (retried with fresh seeds), or the failure to report."""
     env = ctx.env(job)
+    build_s = ctx.last_build_s
     demo = record = None
     for k in range(job.expert_attempts):
         demo, record = collect_demonstration(
@@ -415,6 +435,7 @@ def _simulate_demo(
         )
         if demo.success:
             break
+    record.env_build_s = build_s
     if not demo.success and not job.keep_failed:
         return (
             demo,

@@ -98,6 +98,7 @@ class EpisodeRecord:
     render_s: float = 0.0
     physics_s: float = 0.0
     service_s: float = 0.0
+    env_build_s: float = 0.0  # building its env before the episode (0.0: the worker's cache had it)
     closed_on_service: bool = False
     expert_seed: int | None = None
 
@@ -128,6 +129,7 @@ class EpisodeRecord:
             "render_s": self.render_s,
             "physics_s": self.physics_s,
             "service_s": self.service_s,
+            "env_build_s": self.env_build_s,
             "expert_seed": self.expert_seed,
         }
 

@@ -70,6 +70,14 @@ def test_k_envs_in_lockstep_equal_one_episode_at_a_time(service) -> None:
             _same_episode(many.record, one.record)
             assert many.record.closed_on_service
             assert many.record.episode_id != one.record.episode_id
+
+    # one env per slot in use, kept between batches: the first single episode built one, the
+    # K = 3 batch two more (instances 1, 2), the K = 8 batch two more for its 5 busy slots
+    def builds(results: dict) -> int:
+        return sum(r.record.env_build_s > 0 for r in results.values())
+
+    assert single["ep0"].record.env_build_s > 0 and builds(single) == 1
+    assert builds(batched[3]) == 2 and builds(batched[8]) == 2
     # the lockstep act calls really shared engine passes
     sizes = [
         d.timings.get("batch_size", 1) for r in batched[3].values() for d in r.record.decisions
@@ -152,17 +160,41 @@ def test_the_env_cache_never_closes_an_env_another_slot_is_stepping() -> None:
     # was still stepping it when slot 1 refilled with tasks b, c: a plain LRU evicted (closed)
     # slot 0's env, the least recently *fetched*, and its next step read a closed sim.
     ctx = WorkerContext(make_env=lambda task_id, **_: _CountingEnv(task_id), max_envs=2)
-    a = ctx.env(_job("a"), 0)
-    b = ctx.env(_job("b"), 1, keep={ctx.env_key(_job("a"), 0)})
-    c = ctx.env(_job("c"), 1, keep={ctx.env_key(_job("a"), 0)})
+    a = ctx.env(_job("a"))
+    key_a = ctx.last_key
+    b = ctx.env(_job("b"), keep={key_a})
+    c = ctx.env(_job("c"), keep={key_a})
     assert not a.closed and b.closed and not c.closed
     # without a keep set the cache is a plain LRU of max_envs
-    d = ctx.env(_job("d"), 1)
+    d = ctx.env(_job("d"))
     assert a.closed and not c.closed and not d.closed
     # every env pinned: the cache grows past max_envs rather than close one in use
-    pinned = {ctx.env_key(_job("c"), 1), ctx.env_key(_job("d"), 1)}
-    e = ctx.env(_job("e"), 2, keep=pinned)
+    pinned = {ctx.env_key(_job("c")), ctx.env_key(_job("d"))}
+    e = ctx.env(_job("e"), keep=pinned)
     assert not (c.closed or d.closed or e.closed)
+
+
+def test_a_task_back_on_another_slot_reuses_a_free_instance_of_its_env() -> None:
+    # Instances were keyed by slot number: a task whose next episode landed on another slot
+    # built a new env (1.5 CPU s for a tabletop scene) while its own sat idle in the cache.
+    built: list[str] = []
+
+    def make(task_id: str, **_):
+        built.append(task_id)
+        return _CountingEnv(task_id)
+
+    ctx = WorkerContext(make_env=make, max_envs=6)
+    first = ctx.env(_job("a"))  # slot 0
+    key_first = ctx.last_key
+    second = ctx.env(_job("a"), keep={key_first})  # slot 1 while slot 0 steps: a 2nd instance
+    key_second = ctx.last_key
+    assert second is not first and key_second != key_first and built == ["a", "a"]
+    assert ctx.env(_job("a"), keep={key_second}) is first  # slot 2, slot 0's episode ended
+    assert ctx.last_build_s == 0.0
+    assert ctx.env(_job("a"), keep={key_first}) is second  # and the other way round
+    assert built == ["a", "a"]
+    ctx.env(_job("b"))
+    assert ctx.last_build_s >= 0.0 and built == ["a", "a", "b"]
 
 
 def test_a_low_dim_policys_jobs_get_envs_built_without_a_renderer() -> None:
