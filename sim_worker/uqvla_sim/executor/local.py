@@ -5,6 +5,11 @@ talking to the parent over its own pipe. The parent waits on every pipe and ever
 sentinel at once, so a worker that dies (OOM-killed, segfault in the renderer, SIGKILL) is seen
 immediately; its job goes back to the front of the queue and runs on another, freshly started
 worker process. Results are stored by job id, first one wins, so nothing is counted twice.
+
+Episodes go to the worker most likely to have their environment cached (``_pick``): building a
+tabletop scene costs ~1.5 CPU s, and a study with more tasks than a worker caches (10 against
+6) rebuilt one for every second rollout when jobs went to whichever worker was free. Which
+worker runs an episode never changes its numbers (its seeds are its own).
 """
 
 from __future__ import annotations
@@ -12,13 +17,13 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
-from uqvla_sim.jobs import EpisodeJob, JobResult, WorkerContext, run_job
+from uqvla_sim.jobs import MAX_CACHED_ENVS, EpisodeJob, JobResult, WorkerContext, run_job
 
 JobFn = Callable[..., JobResult]
 STARTUP_TIMEOUT_S = 300.0  # spawn + imports + first env build, on a loaded 2-core host
@@ -55,6 +60,8 @@ class _Worker:
     started_at: float | None = None  # when the worker reported the job started
     state: _JobState | None = None
     dead: bool = False
+    # env keys of the episodes it ran last, most recent last: what its env cache holds
+    recent: OrderedDict[tuple, None] = field(default_factory=OrderedDict)
 
 
 @dataclass
@@ -72,6 +79,7 @@ class LocalProcessExecutor(Executor):
         job_timeout_s: float | None = None,
         job_fn: JobFn = run_job,
         start_method: str = "spawn",
+        env_affinity: bool = True,
     ) -> None:
         super().__init__()
         if num_workers < 1:
@@ -84,6 +92,8 @@ class LocalProcessExecutor(Executor):
         # hung connection) has its worker killed: a worker death, so retried, then failed.
         self.job_timeout_s = job_timeout_s
         self._job_fn = job_fn
+        # False: first come, first served (bench/env_affinity.py compares the two)
+        self.env_affinity = env_affinity
         self._mp = mp.get_context(start_method)
         self._workers: list[_Worker] = []
         self._queue: deque[_JobState] = deque()
@@ -163,10 +173,36 @@ class LocalProcessExecutor(Executor):
             if overdue:
                 w.process.kill()  # noticed as a death by the next wait()
 
+    def _pick(self, worker: _Worker) -> _JobState:
+        """Take the next job for ``worker`` off the queue: a retried job first; else the first
+        episode whose env it ran last (cached there); else the first whose env no other worker
+        ran last (so workers split the tasks between them); else the head of the queue."""
+        if self._queue[0].deaths or not self.env_affinity:
+            return self._queue.popleft()
+        others = {k for w in self._workers if w is not worker and not w.dead for k in w.recent}
+        choice = fresh = None
+        for i, state in enumerate(self._queue):
+            key = _env_key(state.job)
+            if key is not None and key in worker.recent:
+                choice = i
+                break
+            if fresh is None and key is not None and key not in others:
+                fresh = i
+        i = choice if choice is not None else (fresh if fresh is not None else 0)
+        state = self._queue[i]
+        del self._queue[i]
+        key = _env_key(state.job)
+        if key is not None:
+            worker.recent[key] = None
+            worker.recent.move_to_end(key)
+            while len(worker.recent) > MAX_CACHED_ENVS:
+                worker.recent.popitem(last=False)
+        return state
+
     def _assign(self, emit: EventCallback) -> None:
         for worker in self._workers:
             if worker.job is None and not worker.dead and self._queue:
-                state = self._queue.popleft()
+                state = self._pick(worker)
                 worker.job = state.job
                 worker.attempt = len(state.deaths) + 1
                 worker.assigned_at, worker.started_at = time.monotonic(), None
@@ -220,3 +256,8 @@ class LocalProcessExecutor(Executor):
             self._queue.appendleft(state)  # a fresh worker process picks it up
         else:
             self._store(dead_worker_result(job, state.deaths), emit)
+
+
+def _env_key(job: object) -> tuple | None:
+    """The cache key of the env an episode job steps; None for other jobs (batches, calls)."""
+    return WorkerContext.env_key(job) if isinstance(job, EpisodeJob) else None
