@@ -233,6 +233,11 @@ def main() -> None:
             cpu, wall = run["cpu_s"], run["wall_s"]
             use = cpu / (wall * cores)
             print(f"{name}: {cpu:.0f} CPU s over {wall:.0f} s wall = {use:.0%} of {cores} cores")
+        for name, run in results.items():  # cache misses of the workers' env caches
+            parts = [run[k] for k in ("round0_rollouts", "evaluation_rollouts")]
+            builds, secs = sum(p["env_builds"] for p in parts), sum(p["env_build_s"] for p in parts)
+            rollouts = sum(p["rollouts"] for p in parts)
+            print(f"{name}: {builds} of {rollouts} rollouts built their env ({secs:.0f} s)")
         train = (median(serial["stages"]["train_s"]) or 0) / (
             median(new["stages"]["train_s"]) or float("inf")
         )

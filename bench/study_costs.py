@@ -7,7 +7,8 @@ Prints, for one ``uqvla run`` folder:
 - pretraining per seed (both members' training job) and the round-0 evaluations;
 - the evaluations' rollouts split into physics, service round trips and the rest, from the
   per-rollout ``physics_s`` / ``service_s`` / ``wall_s`` the sim workers record, with the
-  control steps simulated;
+  control steps simulated, and how many rollouts waited for their env to be built
+  (``env_build_s``, outside ``wall_s``; folders from before it was recorded show none);
 - the failure files written so far and their rollouts.
 
 With K > 1 lockstep slots a rollout's ``wall_s`` also covers the other slots' turns, so its
@@ -34,6 +35,8 @@ def _rollout_split(rollouts: list[dict]) -> dict[str, float]:
     keys = ("wall_s", "physics_s", "service_s", "render_s")
     out = {k: float(sum(r.get(k) or 0.0 for r in rollouts)) for k in keys}
     out["rollouts"] = len(rollouts)
+    out["env_builds"] = sum((r.get("env_build_s") or 0.0) > 0 for r in rollouts)
+    out["env_build_s"] = float(sum(r.get("env_build_s") or 0.0 for r in rollouts))
     out["steps"] = int(sum(r.get("steps") or 0 for r in rollouts))
     return out
 
@@ -113,7 +116,8 @@ def describe(costs: dict) -> str:
             f"physics {sp['physics_s'] / wall:.0%} "
             f"({1000 * sp['physics_s'] / max(sp['steps'], 1):.1f} ms/step), "
             f"service {sp['service_s'] / wall:.0%}, render {sp['render_s'] / wall:.0%}, "
-            f"other {rest / wall:.0%}"
+            f"other {rest / wall:.0%}; env built for {sp['env_builds']} "
+            f"({sp['env_build_s']:.0f} s)"
         )
     lines.append(
         f"failure files: {len(costs['failure_files'])} ({', '.join(costs['failure_files'])}), "
