@@ -27,6 +27,7 @@ VOLATILE = {
     "render_s",
     "physics_s",
     "service_s",
+    "env_build_s",
     "created_at",
     "episode_id",
     "batch_id",
