@@ -60,7 +60,8 @@ def _jobs(tasks: list[str], per_task: int, steps: int, tag: str) -> list[Episode
 def run(tasks: list[str], args: argparse.Namespace, affinity: bool) -> list[dict]:
     passes = []
     with LocalProcessExecutor(2, job_fn=zero_action_episode, env_affinity=affinity) as ex:
-        ex.run(_jobs(tasks[:1], 1, 1, "warm"))  # start both workers, import robosuite
+        # outside the timing: start the two workers (one per call), robosuite imported in each
+        ex.run(_jobs(tasks[:1], 1, 1, "warm"))
         ex.run(_jobs(tasks[1:2], 2, 1, "warm2"))
         for p in range(args.passes):
             tag = f"{'aff' if affinity else 'fifo'}{p}"
