@@ -10,12 +10,9 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}" PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-egl
 bash scripts/gen_proto.sh --check
 .venv/bin/ruff check .
 .venv/bin/ruff format --check . || { echo "ruff format: run '.venv/bin/ruff format .'" >&2; exit 1; }
-# Two pytest workers, whole files each (module fixtures are built once), in collection order
-# (tests/conftest.py puts the files with slow tests first; xdist would otherwise start the files
-# with the most tests first, and the 5-min kill-and-resume file, one test, last): 24 min against
-# 31.5 min in one process on the 2-core machine, where one process kept 1.1 cores busy
-# (docs/benchmarks.md, "Test suite"). UQVLA_TEST_WORKERS=0 runs the suite in one process.
+# Two pytest workers, whole files each (module fixtures are built once): 24 min against 31.5 min
+# in one process on the 2-core machine, where one process kept 1.1 cores busy (docs/benchmarks.md,
+# "Test suite"). UQVLA_TEST_WORKERS=0 runs the suite in one process.
 workers="${UQVLA_TEST_WORKERS:-2}"
-parallel=(-n "$workers" --dist loadfile --no-loadscope-reorder)
-if [ "$workers" = 0 ]; then parallel=(); fi
+if [ "$workers" = 0 ]; then parallel=(); else parallel=(-n "$workers" --dist loadfile); fi
 .venv/bin/python -m pytest -q -ra --durations=40 "${parallel[@]}" "$@"

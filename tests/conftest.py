@@ -13,13 +13,3 @@ os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 import torch  # noqa: E402
 
 torch.set_num_threads(1)
-
-
-def pytest_collection_modifyitems(config, items):
-    """Files that hold a slow test run first, each file's tests in their own order.
-
-    scripts/test.sh gives two pytest-xdist workers whole files each, in collection order
-    (``--no-loadscope-reorder``). Started late, the kill-and-resume file (~5 min) ran alone for
-    the suite's last minutes while the other worker sat idle."""
-    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in slow_files)  # a stable sort
