@@ -45,7 +45,14 @@ def _evaluation(tag: str) -> list[EpisodeJob]:
 
 def test_workers_split_the_tasks_and_later_evaluations_build_no_env() -> None:
     with LocalProcessExecutor(2, job_fn=episode_via_cache) as ex:
-        first = ex.run(_evaluation("r0"))
+        # both workers up first (one warm-up job each), or on a loaded machine the first
+        # worker alone could run the whole first evaluation while the second still imports
+        warm = [
+            EpisodeJob(f"warm-{i}", "evaluate", "tabletop/warm", i, "grpc://unused:1")
+            for i in (0, 1)
+        ]
+        assert len({r.value["pid"] for r in ex.run(warm).values()}) == 2
+        first = {k: r for k, r in ex.run(_evaluation("r0")).items() if k.startswith("r0-")}
         second = {k: r for k, r in ex.run(_evaluation("r1")).items() if k.startswith("r1-")}
     assert all(r.ok for r in [*first.values(), *second.values()])
     built = [sum(r.value["built"] for r in rs.values()) for rs in (first, second)]
