@@ -32,47 +32,99 @@ import numpy as np
 
 
 class _Arm:
-    """One robot's cached indices, read once from robosuite's own names."""
+    """One robot's cached indices and buffers, read once from robosuite's own names."""
 
     __slots__ = (
         "sim",
         "robot",
         "controller",
         "gripper",
+        "panda_gripper",
         "action_dim",
         "control_dim",
         "site_id",
         "qpos_index",
         "qvel_index",
+        "qvel_columns",
         "torque_low",
         "torque_high",
         "joint_actuators",
         "grip_actuators",
         "grip_bias",
         "grip_weight",
+        "jacp",
+        "jacr",
+        "full_mass",
     )
 
     def __init__(self, env: Any, robot: Any) -> None:
+        from robosuite.models.grippers.panda_gripper import PandaGripper
+
         model = env.sim.model
         controller = robot.controller
         self.sim = env.sim
         self.robot = robot
         self.controller = controller
         self.gripper = robot.gripper
+        # PandaGripper.format_action's arithmetic is inlined per substep (`_Step.grip_delta`).
+        self.panda_gripper = type(self.gripper).format_action is PandaGripper.format_action
         self.action_dim = robot.action_dim
         self.control_dim = controller.control_dim
         self.site_id = model.site_name2id(controller.eef_name)
-        # Index arrays instead of robosuite's lists of numpy ints, which numpy converts on every
-        # use: the same elements, the same result layouts.
-        self.qpos_index = np.asarray(controller.qpos_index, dtype=np.intp)
-        self.qvel_index = np.asarray(controller.qvel_index, dtype=np.intp)
+        # For vectors, slices where the indices are a contiguous run (the arm's joints are), index
+        # arrays otherwise, instead of robosuite's lists of numpy ints, which numpy converts on
+        # every use. Both select the same elements.
+        self.qpos_index = _index(controller.qpos_index)
+        self.qvel_index = _index(controller.qvel_index)
+        self.qvel_columns = np.asarray(controller.qvel_index, dtype=np.intp)
         self.torque_low, self.torque_high = robot.torque_limits
-        self.joint_actuators = robot._ref_joint_actuator_indexes
-        self.grip_actuators = [model.actuator_name2id(a) for a in self.gripper.actuators]
-        ctrl_range = model.actuator_ctrlrange[self.grip_actuators]
+        self.joint_actuators = _index(robot._ref_joint_actuator_indexes)
+        grip_actuators = [model.actuator_name2id(a) for a in self.gripper.actuators]
+        self.grip_actuators = _index(grip_actuators)
+        ctrl_range = model.actuator_ctrlrange[grip_actuators]
         # As Manipulator.grip_action computes them, once instead of every substep.
         self.grip_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
         self.grip_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
+        # mj_jacSite and mj_fullM clear and fill their whole output, so one buffer per arm
+        # serves every substep (robosuite allocates new ones each time).
+        nv = model.nv
+        self.jacp = np.zeros((3, nv))
+        self.jacr = np.zeros((3, nv))
+        self.full_mass = np.zeros((nv, nv))
+
+
+class _Step:
+    """What stays fixed for one arm over a control step's in-between substeps: the controller's
+    goal and gains (set only at the policy step; no interpolators) and the gripper's action."""
+
+    __slots__ = ("desired_pos", "desired_ori", "kp_pos", "kd_pos", "kp_ori", "kd_ori", "grip")
+
+    def __init__(self, arm: _Arm, robot_action: np.ndarray) -> None:
+        c = arm.controller
+        self.desired_pos = np.array(c.goal_pos)
+        self.desired_ori = np.array(c.goal_ori)
+        self.kp_pos, self.kd_pos = np.array(c.kp[0:3]), c.kd[0:3]
+        self.kp_ori, self.kd_ori = np.array(c.kp[3:6]), c.kd[3:6]
+        grip = robot_action[arm.control_dim :]
+        if arm.panda_gripper:
+            if len(grip) != arm.gripper.dof:
+                raise AssertionError(f"gripper action: expected {arm.gripper.dof}, got {len(grip)}")
+            # PandaGripper.format_action adds `[-1, 1] * speed * sign(action)` each substep.
+            grip = np.array([-1.0, 1.0]) * arm.gripper.speed * np.sign(grip)
+        self.grip = grip
+
+
+def _index(indices: Any) -> slice | np.ndarray:
+    """`indices` as a slice when they are consecutive and ascending, else as an index array."""
+    arr = np.asarray(indices, dtype=np.intp).reshape(-1)
+    if len(arr) and np.array_equal(arr, np.arange(arr[0], arr[0] + len(arr))):
+        return slice(int(arr[0]), int(arr[0]) + len(arr))
+    return arr
+
+
+def _take(values: np.ndarray, index: slice | np.ndarray) -> np.ndarray:
+    """`values[index]` as a new array (a slice alone would be a view into MuJoCo's live data)."""
+    return values[index].copy() if isinstance(index, slice) else values[index]
 
 
 def supports_osc_substep(env: Any) -> bool:
@@ -129,25 +181,42 @@ def arms_of(env: Any, cached: list[_Arm] | None) -> list[_Arm]:
     return [_Arm(env, robot) for robot in env.robots]
 
 
-def osc_pre_action(env: Any, arms: list[_Arm], action: np.ndarray) -> None:
-    """`env._pre_action(action, policy_step=False)` for envs `supports_osc_substep` accepts."""
+def osc_plan(env: Any, arms: list[_Arm], action: np.ndarray) -> list[_Step]:
+    """Per arm, what the in-between substeps of this control step share (after its policy step)."""
     if len(action) != env.action_dim:
         raise AssertionError(
             f"environment got invalid action dimension -- expected {env.action_dim}, got {len(action)}"
         )
-    model, data = env.sim.model._model, env.sim.data._data
-    cutoff = 0
+    plan, cutoff = [], 0
     for arm in arms:
-        robot_action = action[cutoff : cutoff + arm.action_dim]
+        plan.append(_Step(arm, action[cutoff : cutoff + arm.action_dim]))
         cutoff += arm.action_dim
-        torques = _run_osc(arm, model, data)
+    return plan
+
+
+def osc_pre_action(env: Any, arms: list[_Arm], plan: list[_Step]) -> None:
+    """`env._pre_action(action, policy_step=False)` for envs `supports_osc_substep` accepts;
+    `plan` is `osc_plan(env, arms, action)` of this control step."""
+    model, data = env.sim.model._model, env.sim.data._data
+    for arm, step in zip(arms, plan, strict=True):
+        torques = _run_osc(arm, step, model, data)
         # SingleArm.control, policy_step=False: clip, grip, write the controls.
         robot = arm.robot
-        robot.torques = np.clip(torques, arm.torque_low, arm.torque_high)
-        gripper_action = robot_action[arm.control_dim :]
-        gripper_action_actual = arm.gripper.format_action(gripper_action)
+        robot.torques = _clip(torques, arm.torque_low, arm.torque_high)
+        gripper = arm.gripper
+        if arm.panda_gripper:
+            gripper.current_action = _clip(gripper.current_action + step.grip, -1.0, 1.0)
+            gripper_action_actual = gripper.current_action
+        else:
+            gripper_action_actual = gripper.format_action(step.grip)
         data.ctrl[arm.grip_actuators] = arm.grip_bias + arm.grip_weight * gripper_action_actual
         data.ctrl[arm.joint_actuators] = robot.torques
+
+
+try:  # np.clip's own ufunc, without np.clip's two Python wrappers around it: the same values
+    from numpy._core.umath import clip as _clip
+except ImportError:  # a numpy that moved it
+    _clip = np.clip
 
 
 @functools.cache
@@ -159,24 +228,19 @@ def _osc_math() -> tuple[Any, Any, Any]:
     return nullspace_torques, opspace_matrices, orientation_error
 
 
-def _run_osc(arm: _Arm, model: Any, data: Any) -> np.ndarray:
-    """`OperationalSpaceController.run_controller` without interpolators, term for term."""
+def _run_osc(arm: _Arm, step: _Step, model: Any, data: Any) -> np.ndarray:
+    """`OperationalSpaceController.run_controller` without interpolators, term for term (the
+    copies robosuite makes of values that do not change are `step`'s)."""
     nullspace_torques, opspace_matrices, orientation_error = _osc_math()
     c = arm.controller
     if c.new_update:
         _update_state(arm, model, data)
-    desired_pos = np.array(c.goal_pos)
-    desired_ori = np.array(c.goal_ori)
-    ori_error = orientation_error(desired_ori, c.ee_ori_mat)
-    position_error = desired_pos - c.ee_pos
-    vel_pos_error = -c.ee_pos_vel
-    desired_force = np.multiply(np.array(position_error), np.array(c.kp[0:3])) + np.multiply(
-        vel_pos_error, c.kd[0:3]
+    ori_error = orientation_error(step.desired_ori, c.ee_ori_mat)
+    position_error = step.desired_pos - c.ee_pos
+    desired_force = np.multiply(position_error, step.kp_pos) + np.multiply(
+        -c.ee_pos_vel, step.kd_pos
     )
-    vel_ori_error = -c.ee_ori_vel
-    desired_torque = np.multiply(np.array(ori_error), np.array(c.kp[3:6])) + np.multiply(
-        vel_ori_error, c.kd[3:6]
-    )
+    desired_torque = np.multiply(ori_error, step.kp_ori) + np.multiply(-c.ee_ori_vel, step.kd_ori)
     lambda_full, lambda_pos, lambda_ori, nullspace_matrix = opspace_matrices(
         c.mass_matrix, c.J_full, c.J_pos, c.J_ori
     )
@@ -207,23 +271,22 @@ def _update_state(arm: _Arm, model: Any, data: Any) -> None:
     """
     c = arm.controller
     mujoco.mj_step1(model, data)
-    sid, nv = arm.site_id, model.nv
-    c.ee_pos = np.array(data.site_xpos[sid])
-    c.ee_ori_mat = np.array(data.site_xmat[sid].reshape([3, 3]))
+    sid = arm.site_id
+    c.ee_pos = data.site_xpos[sid].copy()
+    c.ee_ori_mat = data.site_xmat[sid].reshape([3, 3]).copy()
     # One mj_jacSite for both halves; robosuite calls it once per half and again per velocity.
-    jacp = np.zeros((3, nv))
-    jacr = np.zeros((3, nv))
+    jacp, jacr = arm.jacp, arm.jacr
     mujoco.mj_jacSite(model, data, jacp, jacr, sid)
     qvel = data.qvel
-    c.ee_pos_vel = np.array(np.dot(jacp, qvel))
-    c.ee_ori_vel = np.array(np.dot(jacr, qvel))
-    c.joint_pos = np.array(data.qpos[arm.qpos_index])
-    c.joint_vel = np.array(qvel[arm.qvel_index])
-    c.J_pos = np.array(jacp.reshape((3, -1))[:, arm.qvel_index])
-    c.J_ori = np.array(jacr.reshape((3, -1))[:, arm.qvel_index])
-    c.J_full = np.array(np.vstack([c.J_pos, c.J_ori]))
-    mass_matrix = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
-    mujoco.mj_fullM(model, mass_matrix, data.qM)
-    mass_matrix = np.reshape(mass_matrix, (len(qvel), len(qvel)))
-    c.mass_matrix = mass_matrix[arm.qvel_index, :][:, arm.qvel_index]
+    c.ee_pos_vel = np.dot(jacp, qvel)
+    c.ee_ori_vel = np.dot(jacr, qvel)
+    c.joint_pos = _take(data.qpos, arm.qpos_index)
+    c.joint_vel = _take(qvel, arm.qvel_index)
+    # Fancy indexing as robosuite does, for its layouts too: these come out Fortran-ordered, and
+    # the BLAS calls in the OSC math round differently on C-ordered copies of the same values.
+    c.J_pos = jacp[:, arm.qvel_columns]
+    c.J_ori = jacr[:, arm.qvel_columns]
+    c.J_full = np.concatenate([c.J_pos, c.J_ori])
+    mujoco.mj_fullM(model, arm.full_mass, data.qM)
+    c.mass_matrix = arm.full_mass[arm.qvel_columns, :][:, arm.qvel_columns]
     c.new_update = False

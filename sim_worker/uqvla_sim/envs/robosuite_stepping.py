@@ -29,7 +29,12 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from uqvla_sim.envs.robosuite_osc_substep import arms_of, osc_pre_action, supports_osc_substep
+from uqvla_sim.envs.robosuite_osc_substep import (
+    arms_of,
+    osc_plan,
+    osc_pre_action,
+    supports_osc_substep,
+)
 
 # Which implementation `step_control` runs; all three give the same states bit for bit, so this
 # is a benchmark switch, not a setting of a study (it changes no number). `robosuite`: its own
@@ -97,14 +102,16 @@ def step_control(env: Any, action: np.ndarray) -> None:
     osc_arms = None
     if env._uqvla_osc:
         osc_arms = env._uqvla_osc_arms = arms_of(env, getattr(env, "_uqvla_osc_arms", None))
-    policy_step = True
+    policy_step, plan = True, None
     for _ in range(int(env.control_timestep / env.model_timestep)):
         if not all(c.new_update for c in controllers):
             # A controller skips its own forward right after an update (a policy step straight
             # after a reset): do the env's forward, as MujocoEnv.step does every substep.
             mujoco.mj_forward(model, data)
         if osc_arms is not None and not policy_step:
-            osc_pre_action(env, osc_arms, action)
+            if plan is None:  # after the policy step, which set the controllers' goals
+                plan = osc_plan(env, osc_arms, action)
+            osc_pre_action(env, osc_arms, plan)
         else:
             env._pre_action(action, policy_step)
         mujoco.mj_step2(model, data)
