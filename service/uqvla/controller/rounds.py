@@ -161,9 +161,13 @@ def pretrain_stage(ctx: Context, seed: int, members: int) -> Pretrained:
         write_json(state_path, state)
     if "round0" not in state:
         cands = candidates(ctx)
+        # The pool first: its renders build rendering envs, which the evaluation's envs then
+        # replace in the workers' caches. Rendered after the evaluation, they evicted envs
+        # that the next rounds' rollouts and demonstrations rebuilt (7 of 60 rollouts in
+        # bench/study.py's K = 4 run). Nothing here depends on the order.
+        render_pool(ctx, cands)
         with ctx.service_lock:
             ev = evaluate(ctx, ens_dir, tag, tag)
-            render_pool(ctx, cands)
             scored = score_pool(ctx, cands, _score_estimators(ctx), tag)
         per_task, every = _uncertainty_fields(scored)
         every = every | ensemble_size_scores(ctx, ens_dir, cands)
