@@ -9,7 +9,11 @@ steps per second for
   kernel (``training.fused_optimizer``, now the default), at 1 and 2 intra-op threads;
 - two members one after another in one process (the serial setting) against two processes
   side by side at 1 thread each (``training.parallel_members``), in steps of both members per
-  second of wall time.
+  second of wall time. Two figures for the processes: their training loops side by side (both
+  processes started, warmed up and released together at a barrier, timed from the first loop's
+  start to the last one's end), which is what a study's round pays, since its member processes
+  live for the whole study; and cold processes, with spawning, imports and the warm-up in the
+  wall time. The serial figure times the loops only, as the first does.
 
     nice -n 10 .venv/bin/python bench/training_step.py [--steps 400]
 """
@@ -38,8 +42,10 @@ def _table(frames: int = 6000):
     )
 
 
-def _train(steps: int, threads: int, fused: bool, seed: int = 0) -> float:
-    """Seconds of ``train_member``'s loop for ``steps`` steps (after a short warm-up)."""
+def _train(steps: int, threads: int, fused: bool, seed: int = 0, barrier=None) -> float:
+    """Seconds of ``train_member``'s loop for ``steps`` steps (after a short warm-up); with a
+    ``barrier``, (loop start, loop end) on the system-wide monotonic clock, started once every
+    party is warm."""
     import torch
 
     from uqvla.policies.default import DefaultPolicyConfig
@@ -54,11 +60,32 @@ def _train(steps: int, threads: int, fused: bool, seed: int = 0) -> float:
     common = dict(batch_size=64, warmup_steps=20, progress=False, num_threads=threads)
     train_member(policy, table, None, TrainConfig(steps=20, fused_optimizer=fused, **common))
     cfg = TrainConfig(steps=steps, seed=seed, fused_optimizer=fused, **common)
-    return train_member(policy, table, None, cfg).seconds
+    if barrier is None:
+        return train_member(policy, table, None, cfg).seconds
+    barrier.wait()
+    start = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process
+    train_member(policy, table, None, cfg)
+    return start, time.perf_counter()
 
 
 def _worker(args: tuple[int, int, bool, int]) -> float:
     return _train(*args)
+
+
+def _warm_worker(steps: int, seed: int, barrier, out) -> None:
+    out.put(_train(steps, 1, True, seed, barrier))
+
+
+def _side_by_side(ctx, steps: int) -> float:
+    """Wall seconds of two warm member processes' loops run at the same time."""
+    barrier, out = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=_warm_worker, args=(steps, i, barrier, out)) for i in range(2)]
+    for proc in procs:
+        proc.start()
+    spans = [out.get() for _ in procs]
+    for proc in procs:
+        proc.join()
+    return max(end for _, end in spans) - min(start for start, _ in spans)
 
 
 def main() -> None:
@@ -78,16 +105,20 @@ def main() -> None:
         print(f"{name:<42} {rate:6.1f} steps/s   {rate / base:4.2f}x")
     serial = sum(_train(n, 2, False, seed=i) for i in range(2))
     ctx = mp.get_context("spawn")
+    warm = _side_by_side(ctx, n)
     start = time.perf_counter()
     with ctx.Pool(2) as pool:
         pool.map(_worker, [(n, 1, True, 0), (n, 1, True, 1)])
-    parallel = time.perf_counter() - start  # includes the processes' start-up and imports
+    cold = time.perf_counter() - start  # includes the processes' start-up, imports and warm-up
     print(
         f"two members, serial settings (one after another, 2 threads, per-tensor): "
         f"{2 * n / serial:6.1f} steps/s\n"
-        f"two members, new settings (2 processes x 1 thread, fused; wall incl. start-up): "
-        f"{2 * n / parallel:6.1f} steps/s\n"
-        f"fine-tuning both members: {serial / parallel:.2f}x faster (target >= 1.8x)"
+        f"two members, new settings (2 processes x 1 thread, fused), loops side by side: "
+        f"{2 * n / warm:6.1f} steps/s\n"
+        f"two members, new settings, cold processes (wall incl. start-up and warm-up): "
+        f"{2 * n / cold:6.1f} steps/s\n"
+        f"fine-tuning both members: {serial / warm:.2f}x faster (target >= 1.8x); "
+        f"{serial / cold:.2f}x with cold processes"
     )
 
 
