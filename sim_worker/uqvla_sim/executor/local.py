@@ -60,7 +60,9 @@ class _Worker:
     started_at: float | None = None  # when the worker reported the job started
     state: _JobState | None = None
     dead: bool = False
-    # env keys of the episodes it ran last, most recent last: what its env cache holds
+    # env keys of the single episodes it ran last, most recent last: the executor's guess at
+    # what its env cache holds (it does not see the envs of pool renders or lockstep batches;
+    # a wrong guess costs one env build, never a different result)
     recent: OrderedDict[tuple, None] = field(default_factory=OrderedDict)
 
 
