@@ -10,8 +10,9 @@ datasets), cut down from a config: the first ``--tasks`` target and pretraining 
   append per demonstration (``executor.demos_per_append: 1``); arms one after another;
 - new: one process per member at 1 thread (``training.parallel_members``) with the fused AdamW
   kernel, K = ``--k`` environments per worker in lockstep, demonstrations published in batches
-  (``executor.demos_per_append``, default 8), and the arms of a seed as concurrent chains
-  (``executor.overlap_arms``). Pool scores fill the selection cache in both runs (that is
+  (``executor.demos_per_append``, default 8), the arms of a seed as concurrent chains
+  (``executor.overlap_arms``), and the embedded service's torch at 1 intra-op thread
+  (``service.torch_threads``; the serial run keeps torch's default, 2 here). Pool scores fill the selection cache in both runs (that is
   not a setting), so neither run scores a pool twice.
 
 Physics: the serial run steps robosuite with its own ``env.step``, the new run with
@@ -85,12 +86,15 @@ def settings(base: dict, new: bool, k: int) -> dict:
     data = json.loads(json.dumps(base))
     training = data.setdefault("training", {})
     executor = data.setdefault("executor", {})
+    service = data.setdefault("service", {})
     if new:
         training |= {"parallel_members": True, "threads": 1, "fused_optimizer": True}
         executor |= {"envs_per_worker": k, "overlap_arms": True, "demos_per_append": 8}
+        service |= {"torch_threads": 1}
     else:
         training |= {"parallel_members": False, "threads": 2, "fused_optimizer": False}
         executor |= {"envs_per_worker": 1, "overlap_arms": False, "demos_per_append": 1}
+        service.pop("torch_threads", None)
     return data
 
 

@@ -219,6 +219,13 @@ class ServiceConfig(_Frozen):
     num_samples: int = Field(5, ge=1, description="embedded: B noise samples")
     num_steps: int = Field(10, ge=1, description="embedded: N_s Euler steps")
     max_batch: int = Field(16, ge=1)
+    torch_threads: int | None = Field(
+        None,
+        ge=1,
+        description="embedded: torch's intra-op threads in the controller process, which runs "
+        "the service's batches (None: torch's default, one per core). On a CPU shared with sim "
+        "workers and member processes, 1 spends less CPU per batch (docs/benchmarks.md)",
+    )
     device: str = Field(
         "cpu",
         pattern=r"^(cpu|cuda(:[0-9]+)?)$",

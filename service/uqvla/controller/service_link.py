@@ -70,6 +70,7 @@ class ServiceLink:
                 num_samples=self.config.num_samples,
                 num_steps=self.config.num_steps,
                 max_batch=self.config.max_batch,
+                torch_threads=self.config.torch_threads,
                 request_timeout_s=CALL_TIMEOUT_S,
                 log_json=False,
                 # reload sends the round's ensemble path: every ensemble lives in the run folder
