@@ -12,8 +12,8 @@ datasets), cut down from a config: the first ``--tasks`` target and pretraining 
   kernel, K = ``--k`` environments per worker in lockstep, demonstrations published in batches
   (``executor.demos_per_append``, default 8), the arms of a seed as concurrent chains
   (``executor.overlap_arms``), and the embedded service's torch at 1 intra-op thread
-  (``service.torch_threads``; the serial run keeps torch's default, 2 here). Pool scores fill the selection cache in both runs (that is
-  not a setting), so neither run scores a pool twice.
+  (``service.torch_threads``; the serial run keeps torch's default, 2 here). Pool scores fill
+  the selection cache in both runs (that is not a setting), so neither run scores a pool twice.
 
 Physics: the serial run steps robosuite with its own ``env.step``, the new run with
 ``step_control``'s default (one forward per substep, the OSC substep without robosuite's

@@ -30,6 +30,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
+try:  # np.clip's own ufunc, without np.clip's two Python wrappers around it: the same values
+    from numpy._core.umath import clip as _clip
+except ImportError:  # a numpy that moved it
+    _clip = np.clip
+
 
 class _Arm:
     """One robot's cached indices and buffers, read once from robosuite's own names."""
@@ -66,7 +71,7 @@ class _Arm:
         self.robot = robot
         self.controller = controller
         self.gripper = robot.gripper
-        # PandaGripper.format_action's arithmetic is inlined per substep (`_Step.grip_delta`).
+        # PandaGripper.format_action's arithmetic is inlined per substep (`_Step.grip`).
         self.panda_gripper = type(self.gripper).format_action is PandaGripper.format_action
         self.action_dim = robot.action_dim
         self.control_dim = controller.control_dim
@@ -211,12 +216,6 @@ def osc_pre_action(env: Any, arms: list[_Arm], plan: list[_Step]) -> None:
             gripper_action_actual = gripper.format_action(step.grip)
         data.ctrl[arm.grip_actuators] = arm.grip_bias + arm.grip_weight * gripper_action_actual
         data.ctrl[arm.joint_actuators] = robot.torques
-
-
-try:  # np.clip's own ufunc, without np.clip's two Python wrappers around it: the same values
-    from numpy._core.umath import clip as _clip
-except ImportError:  # a numpy that moved it
-    _clip = np.clip
 
 
 @functools.cache
