@@ -42,10 +42,11 @@ def _table(frames: int = 6000):
     )
 
 
-def _train(steps: int, threads: int, fused: bool, seed: int = 0, barrier=None) -> float:
-    """Seconds of ``train_member``'s loop for ``steps`` steps (after a short warm-up); with a
-    ``barrier``, (loop start, loop end) on the system-wide monotonic clock, started once every
-    party is warm."""
+def _loop_span(
+    steps: int, threads: int, fused: bool, seed: int = 0, barrier=None
+) -> tuple[float, float]:
+    """(start, end) of ``train_member``'s loop for ``steps`` steps on the system-wide monotonic
+    clock, after a short warm-up and, with a ``barrier``, once every party is warm."""
     import torch
 
     from uqvla.policies.default import DefaultPolicyConfig
@@ -60,12 +61,17 @@ def _train(steps: int, threads: int, fused: bool, seed: int = 0, barrier=None) -
     common = dict(batch_size=64, warmup_steps=20, progress=False, num_threads=threads)
     train_member(policy, table, None, TrainConfig(steps=20, fused_optimizer=fused, **common))
     cfg = TrainConfig(steps=steps, seed=seed, fused_optimizer=fused, **common)
-    if barrier is None:
-        return train_member(policy, table, None, cfg).seconds
-    barrier.wait()
+    if barrier is not None:
+        barrier.wait()
     start = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process
     train_member(policy, table, None, cfg)
     return start, time.perf_counter()
+
+
+def _train(steps: int, threads: int, fused: bool, seed: int = 0) -> float:
+    """Seconds of the training loop (``_loop_span``)."""
+    start, end = _loop_span(steps, threads, fused, seed)
+    return end - start
 
 
 def _worker(args: tuple[int, int, bool, int]) -> float:
@@ -73,7 +79,7 @@ def _worker(args: tuple[int, int, bool, int]) -> float:
 
 
 def _warm_worker(steps: int, seed: int, barrier, out) -> None:
-    out.put(_train(steps, 1, True, seed, barrier))
+    out.put(_loop_span(steps, 1, True, seed, barrier))
 
 
 def _side_by_side(ctx, steps: int) -> float:

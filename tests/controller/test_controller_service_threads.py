@@ -1,8 +1,9 @@
 """The embedded service runs torch at ``service.torch_threads`` intra-op threads.
 
-On the 2-core machine a batch of 4 low-dim observations cost 95 ms of CPU at 2 threads and
-57 ms at 1 for 48 vs 58 ms of wall time, with the same scores bit for bit; beside sim workers
-and member processes the second thread's CPU is taken from them (docs/benchmarks.md).
+On the 2-core machine a batch of 4 low-dim observations cost 107 ms of CPU at 2 threads and
+68 ms at 1 for 54 vs 68 ms of wall time, with the same scores bit for bit
+(`bench/engine_threads.py`); beside sim workers and member processes the second thread's CPU
+is taken from them.
 """
 
 from __future__ import annotations
