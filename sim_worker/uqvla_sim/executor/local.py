@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
+from uqvla_sim.heap import freeze_new_imports
 from uqvla_sim.jobs import MAX_CACHED_ENVS, EpisodeJob, JobResult, WorkerContext, run_job
 
 JobFn = Callable[..., JobResult]
@@ -43,6 +44,7 @@ def _worker_main(conn: Connection, job_fn: JobFn) -> None:
             job, attempt = msg
             result = job_fn(job, ctx, emit, attempt)
             conn.send(("result", result))
+            freeze_new_imports()  # after the result: the parent is not kept waiting
     except (EOFError, KeyboardInterrupt, BrokenPipeError):
         pass
     finally:

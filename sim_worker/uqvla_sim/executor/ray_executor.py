@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
+from uqvla_sim.heap import freeze_new_imports
 from uqvla_sim.jobs import CallJob, EpisodeJob, JobResult, WorkerContext, run_job
 
 RAY_OPTIONS = ("num_cpus", "num_gpus", "memory")
@@ -72,7 +73,10 @@ def _ray_job(job: EpisodeJob, events: Any, job_fn: Callable[..., JobResult]) -> 
             events.put_nowait((kind, job_id, data))
 
     # Ray does not tell a task which try it is; the parent counts "started" events instead.
-    return job_fn(job, _CONTEXT, emit, 1)
+    try:
+        return job_fn(job, _CONTEXT, emit, 1)
+    finally:
+        freeze_new_imports()  # a Ray worker process lives on for the next task (uqvla_sim.heap)
 
 
 class RayExecutor(Executor):
