@@ -266,6 +266,10 @@ class DemonstrationWriter:
             if not demo.demo_id:
                 demo.demo_id = uuid.uuid4().hex
         self.root.parent.mkdir(parents=True, exist_ok=True)
+        # Imported before the lock: a worker's first append imports LeRobot, HF datasets and
+        # torch (seconds of CPU), and under the lock every other writer of this dataset waited
+        # for it (bench/study.py's D_pre: one worker idle ~3.5 s while the other imported).
+        import lerobot.datasets.lerobot_dataset  # noqa: F401
         from lerobot.utils.utils import SuppressProgressBars  # datasets' "Map" bars per append
 
         with self._locked(), SuppressProgressBars():
