@@ -112,6 +112,25 @@ def test_fast_control_step_equals_robosuite_step(task_id, steps):
         env.close()
 
 
+@pytest.mark.parametrize("task_id", ["tabletop/lift_can", "robosuite/PickPlaceCan"])
+def test_an_env_without_a_gl_context_steps_like_one_with_it(task_id):
+    """render=False builds no offscreen context (most of a build's time); the expert, the
+    stored initial state and every control step must come out the same as with one."""
+    with_gl = make_env(task_id, camera_size=64, render=True)
+    without = make_env(task_id, camera_size=64, render=False)
+    try:
+        assert with_gl.env.sim._render_context_offscreen is not None
+        assert without.env.sim._render_context_offscreen is None
+        actions, reference = _expert_run(with_gl, 2, 50, fast=True)
+        again, stepped = _expert_run(without, 2, 50, fast=True)
+        assert all(np.array_equal(a, b) for a, b in zip(actions, again, strict=True))
+        _assert_same(reference, stepped)
+        assert with_gl.observe(render=True).images  # the rendering env still renders
+    finally:
+        with_gl.close()
+        without.close()
+
+
 def test_an_rk4_model_takes_robosuites_own_step():
     env = make_env("tabletop/lift_can", camera_size=64, render=False)
     try:

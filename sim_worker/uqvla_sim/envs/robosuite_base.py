@@ -2,7 +2,8 @@
 
 Cameras exist in the model but robosuite never renders them on its own (use_camera_obs=False);
 `observe(render=True)` renders the two cameras on demand through the offscreen context, so
-control steps between decisions cost physics only.
+control steps between decisions cost physics only. An env made with ``render=False`` has no
+offscreen context at all.
 """
 
 from __future__ import annotations
@@ -31,13 +32,19 @@ def controller_config() -> dict:
     return load_controller_config(default_controller="OSC_POSE")
 
 
-def common_env_kwargs(camera_size: int) -> dict[str, Any]:
-    """robosuite kwargs shared by every backend built on robosuite."""
+def common_env_kwargs(camera_size: int, render: bool = True) -> dict[str, Any]:
+    """robosuite kwargs shared by every backend built on robosuite.
+
+    ``render`` False builds no offscreen GL context: creating one (MuJoCo's ``MjrContext``,
+    which uploads the scene's meshes and textures to Mesa's software GL) was 0.92 s of a
+    1.1-s tabletop build, for envs that never render (a low-dim policy's rollouts and
+    demonstrations). The physics does not depend on it (tests/sim/test_sim_robosuite_stepping.py).
+    """
     return dict(
         robots="Panda",
         controller_configs=controller_config(),
         has_renderer=False,
-        has_offscreen_renderer=True,
+        has_offscreen_renderer=render,
         use_camera_obs=False,
         camera_names=list(ROBOSUITE_CAMERAS.values()),
         camera_heights=camera_size,

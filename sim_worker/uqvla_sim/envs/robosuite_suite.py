@@ -89,7 +89,9 @@ class RobosuiteTaskEnv(RobosuiteSimEnv):
     def _make_robosuite_env(self, camera_size: int) -> Any:
         import robosuite
 
-        return robosuite.make(self.name, **common_env_kwargs(camera_size), use_object_obs=False)
+        return robosuite.make(
+            self.name, **common_env_kwargs(camera_size, self.render_enabled), use_object_obs=False
+        )
 
     def _table_top_z(self) -> float:
         if self.name == "PickPlaceCan":

@@ -56,7 +56,9 @@ class TabletopEnv(RobosuiteSimEnv):
 
     # ---- construction ----
     def _make_robosuite_env(self, camera_size: int) -> TabletopScene:
-        return TabletopScene(**common_env_kwargs(camera_size), initialization_noise=None)
+        return TabletopScene(
+            **common_env_kwargs(camera_size, self.render_enabled), initialization_noise=None
+        )
 
     def model_signature(self) -> str:
         return f"{super().model_signature()};layout={LAYOUT_VERSION}"
