@@ -11,8 +11,11 @@ datasets), cut down from a config: the first ``--tasks`` target and pretraining 
 - new: one process per member at 1 thread (``training.parallel_members``) with the fused AdamW
   kernel, K = ``--k`` environments per worker in lockstep, demonstrations published in batches
   (``executor.demos_per_append``, default 8), the arms of a seed as concurrent chains
-  (``executor.overlap_arms``), and the embedded service's torch at 1 intra-op thread
-  (``service.torch_threads``; the serial run keeps torch's default, 2 here). Pool scores fill
+  (``executor.overlap_arms``), each evaluation's pool scored while its rollouts run
+  (``executor.overlap_pool_scores``; serial: after them), and the embedded service's torch at
+  1 intra-op thread (``service.torch_threads``; the serial run keeps torch's default, 2 here).
+  Worker processes freeze their imports for the garbage collector (``uqvla_sim.heap``) in both
+  runs: that is not a setting. Pool scores fill
   the selection cache in both runs (that is not a setting), so neither run scores a pool twice.
 
 Physics: the serial run steps robosuite with its own ``env.step``, the new run with
@@ -89,11 +92,21 @@ def settings(base: dict, new: bool, k: int) -> dict:
     service = data.setdefault("service", {})
     if new:
         training |= {"parallel_members": True, "threads": 1, "fused_optimizer": True}
-        executor |= {"envs_per_worker": k, "overlap_arms": True, "demos_per_append": 8}
+        executor |= {
+            "envs_per_worker": k,
+            "overlap_arms": True,
+            "demos_per_append": 8,
+            "overlap_pool_scores": True,
+        }
         service |= {"torch_threads": 1}
     else:
         training |= {"parallel_members": False, "threads": 2, "fused_optimizer": False}
-        executor |= {"envs_per_worker": 1, "overlap_arms": False, "demos_per_append": 1}
+        executor |= {
+            "envs_per_worker": 1,
+            "overlap_arms": False,
+            "demos_per_append": 1,
+            "overlap_pool_scores": False,
+        }
         service.pop("torch_threads", None)
     return data
 

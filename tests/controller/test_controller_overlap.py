@@ -1,8 +1,10 @@
-"""Parallel members and overlapped arm chains reach exactly the serial study's results.
+"""Parallel members, overlapped arm chains and pool scores taken during the evaluation
+rollouts reach exactly the serial study's results.
 
 Two real runs of a smoke-sized study (embedded service, local workers, robosuite, LeRobot
-datasets): today's serial settings, then members as parallel jobs with the arms as concurrent
-chains. Their manifests must agree on everything but timings and random ids.
+datasets): the serial settings (each pool scored after its rollouts), then members as parallel
+jobs with the arms as concurrent chains and each pool scored while its rollouts run. Their
+manifests must agree on everything but timings and random ids.
 """
 
 from __future__ import annotations
@@ -85,8 +87,11 @@ def _manifests(root: Path, cfg: ExperimentConfig) -> dict:
 @pytest.mark.sim
 @pytest.mark.timeout(1800)  # two whole runs; minutes each on a loaded 2-core machine
 def test_overlapped_parallel_run_equals_the_serial_run(tmp_path: Path) -> None:
-    serial = _config(tmp_path, parallel_members=False, overlap_arms=False)
+    serial = _config(
+        tmp_path, parallel_members=False, overlap_arms=False, overlap_pool_scores=False
+    )
     overlapped = _config(tmp_path, parallel_members=True, overlap_arms=True)
+    assert overlapped.executor.overlap_pool_scores  # the default: pool scored during rollouts
     runs = {}
     for name, cfg in (("serial", serial), ("overlapped", overlapped)):
         root = tmp_path / name

@@ -267,6 +267,11 @@ class ExecutorConfig(_Frozen):
         description="after pretraining, run the arms of a seed as concurrent chains (one "
         "arm evaluates while another fine-tunes); results equal the serial order's",
     )
+    overlap_pool_scores: bool = Field(
+        True,
+        description="score an evaluated version's pool while its evaluation rollouts run, "
+        "not after them; the scores are the same",
+    )
     training_workers: int | None = Field(
         None, ge=1, description="local: processes for member-training jobs; None = M"
     )

@@ -32,11 +32,10 @@ from uqvla.controller.stages import (
     DemoSpec,
     demo_jobs,
     ensure_pool,
-    evaluate,
+    evaluate_and_score,
     num_init_states,
     raise_failures,
     render_pool,
-    score_pool,
 )
 from uqvla.controller.training import finetune, pretrain
 from uqvla.controller.workers import stable_seed
@@ -167,8 +166,7 @@ def pretrain_stage(ctx: Context, seed: int, members: int) -> Pretrained:
         # bench/study.py's K = 4 run). Nothing here depends on the order.
         render_pool(ctx, cands)
         with ctx.service_lock:
-            ev = evaluate(ctx, ens_dir, tag, tag)
-            scored = score_pool(ctx, cands, _score_estimators(ctx), tag)
+            ev, scored = evaluate_and_score(ctx, ens_dir, tag, tag, cands, _score_estimators(ctx))
         per_task, every = _uncertainty_fields(scored)
         every = every | ensemble_size_scores(ctx, ens_dir, cands)
         every = every | laplace_scores(ctx, ens_dir, [d_pre], cands)
@@ -354,8 +352,9 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
         if "evaluate" not in done:
             with ctx.service_lock:  # rollouts and pool scores both of this round's version
                 t0 = time.perf_counter()
-                ev = evaluate(ctx, ens_dir, version, version)
-                scored = score_pool(ctx, cands, _score_estimators(ctx, arm), version)
+                ev, scored = evaluate_and_score(
+                    ctx, ens_dir, version, version, cands, _score_estimators(ctx, arm)
+                )
                 m.timings["evaluate_s"] = time.perf_counter() - t0
             m.evaluation = ev
             m.per_task_success = ev["per_task_success"]

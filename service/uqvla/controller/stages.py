@@ -6,6 +6,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -245,6 +246,33 @@ def evaluate(ctx: Context, ensemble_dir: Path, version: str, tag: str) -> dict:
         "seconds": time.perf_counter() - start,
     }
     return out
+
+
+def evaluate_and_score(
+    ctx: Context,
+    ensemble_dir: Path,
+    version: str,
+    tag: str,
+    cands: list[Candidate],
+    estimators: Sequence[str],
+) -> tuple[dict, dict]:
+    """The evaluation of ``version`` and its pool scores: (``evaluate``, ``score_pool``).
+
+    With ``executor.overlap_pool_scores`` the pool is scored while the rollouts run. After
+    them, its passes (every calibration estimator, ~4.5 CPU s for 24 candidates in
+    bench/study.py) ran on the service alone: one core idle, and another arm waiting for the
+    service. Beside the rollouts they fill what the rollouts leave idle (the simulation between
+    act calls, the batch that finishes last). The numbers do not change: pool passes never
+    share a pass with act calls (other options), and every observation has its own seed.
+    """
+    ctx.link.serve(ensemble_dir, version)  # both parts must see this version
+    if not ctx.config.executor.overlap_pool_scores:
+        evaluation = evaluate(ctx, ensemble_dir, version, tag)
+        return evaluation, score_pool(ctx, cands, estimators, version)
+    with ThreadPoolExecutor(1, thread_name_prefix="pool-scores") as scoring:
+        scores = scoring.submit(score_pool, ctx, cands, estimators, version)
+        evaluation = evaluate(ctx, ensemble_dir, version, tag)
+        return evaluation, scores.result()
 
 
 def num_init_states(cfg: ExperimentConfig) -> int:
