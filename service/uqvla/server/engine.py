@@ -93,8 +93,16 @@ class Engine:
         retry_after_s: float = 1.0,
         score_fn: ScoreFn = score_batch,
         observer: BatchObserver | None = None,
+        torch_threads: int | None = None,
     ) -> None:
+        import torch
+
         self.models = models
+        # torch's intra-op threads are a per-thread setting (OpenMP's): the worker thread below
+        # keeps the count of whichever thread made it, and a pass's numbers depend on it (the
+        # pool scores of one study differed at 1e-8 with the controller's history). Every pass
+        # sets this count first: ``torch_threads``, or the constructing thread's count.
+        self.torch_threads = torch_threads or torch.get_num_threads()
         self.max_batch = max_batch
         self.max_wait_s = max_wait_ms / 1000.0
         self.max_queue = max_queue
@@ -331,6 +339,8 @@ class Engine:
         # only a version that has an RND-OE predictor passes one (injected score functions
         # need not know the argument)
         extra = {"rnd": rnd} if rnd is not None else {}
+        if torch.get_num_threads() != self.torch_threads:
+            torch.set_num_threads(self.torch_threads)
         with torch.inference_mode():
             result = self._score_fn(
                 members,

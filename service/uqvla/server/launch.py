@@ -86,6 +86,7 @@ def build_services(
         retry_after_s=settings.retry_after_s,
         score_fn=score_fn,
         observer=metrics,
+        torch_threads=settings.torch_threads,
     )
     try:
         store = Store(settings.db_path)
