@@ -11,8 +11,11 @@ resumed run reaches the same selections as an uninterrupted one.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections import Counter
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,6 +39,7 @@ from uqvla.controller.stages import (
     num_init_states,
     raise_failures,
     render_pool,
+    score_pool,
 )
 from uqvla.controller.training import finetune, pretrain
 from uqvla.controller.workers import stable_seed
@@ -98,7 +102,8 @@ class Pretrained:
     version: str
     d_pre: Path
     demo_ids: list[str]
-    round0: dict  # evaluation + pool uncertainty of Pi_0
+    state_path: Path  # the pretraining's state file, where round 0's results are kept
+    round0: dict | None  # evaluation + pool uncertainty of Pi_0; None: not evaluated yet
 
 
 def _excluded(cfg: ExperimentConfig, arm: ArmConfig, previous: list[str], pool: int) -> list[str]:
@@ -119,7 +124,10 @@ def _excluded(cfg: ExperimentConfig, arm: ArmConfig, previous: list[str], pool: 
     return sorted(recent[: pool - cfg.queries_per_round])
 
 
-def pretrain_stage(ctx: Context, seed: int, members: int) -> Pretrained:
+def pretrain_stage(
+    ctx: Context, seed: int, members: int, *, defer_round0: bool = False
+) -> Pretrained:
+    """D_pre, the pretrained ensemble Pi_0 and (unless ``defer_round0``) its round 0."""
     cfg = ctx.config
     base = ctx.root / "pretrain"
     d_pre = base / "d_pre"
@@ -158,21 +166,57 @@ def pretrain_stage(ctx: Context, seed: int, members: int) -> Pretrained:
         )
         state["demo_ids"] = demo_ids
         write_json(state_path, state)
-    if "round0" not in state:
+    pre = Pretrained(ens_dir, tag, d_pre, state["demo_ids"], state_path, state.get("round0"))
+    if pre.round0 is None:
         cands = candidates(ctx)
         # The pool first: its renders build rendering envs, which the evaluation's envs then
         # replace in the workers' caches. Rendered after the evaluation, they evicted envs
         # that the next rounds' rollouts and demonstrations rebuilt (7 of 60 rollouts in
         # bench/study.py's K = 4 run). Nothing here depends on the order.
         render_pool(ctx, cands)
-        with ctx.service_lock:
-            ev, scored = evaluate_and_score(ctx, ens_dir, tag, tag, cands, _score_estimators(ctx))
-        per_task, every = _uncertainty_fields(scored)
-        every = every | ensemble_size_scores(ctx, ens_dir, cands)
-        every = every | laplace_scores(ctx, ens_dir, [d_pre], cands)
-        state["round0"] = {"evaluation": ev, "per_task_uncertainty": per_task, "uncertainty": every}
-        write_json(state_path, state)
-    return Pretrained(ens_dir, tag, d_pre, state["demo_ids"], state["round0"])
+        if defer_round0:
+            # The arms' first selections read Pi_0's pool scores only: score the pool now (it
+            # fills the service's cache) and leave the rollouts to evaluate_round0, which runs
+            # beside the arms' first rounds.
+            with ctx.service_lease.hold(tag):
+                ctx.link.serve(ens_dir, tag)
+                score_pool(ctx, cands, _score_estimators(ctx), tag)
+        else:
+            pre.round0 = evaluate_round0(ctx, pre)
+    return pre
+
+
+def evaluate_round0(
+    ctx: Context,
+    pre: Pretrained,
+    after: Sequence[threading.Event] = (),
+    leased: threading.Event | None = None,
+) -> dict:
+    """Round 0 of every arm: Pi_0's evaluation and pool uncertainty, kept in the pretraining's
+    state file.
+
+    Concurrent chains (``run_arms``) start it before the arms: it holds the service's lease on
+    Pi_0 from the start (``leased`` says when), which the arms' first selections share and
+    every later version waits for, and its rollouts wait for ``after`` (each arm's first
+    demonstrations), so they run while the members train on those.
+    """
+    cands = candidates(ctx)
+    with ctx.service_lease.hold(pre.version):
+        if leased is not None:
+            leased.set()
+        for event in after:
+            event.wait()
+        ev, scored = evaluate_and_score(
+            ctx, pre.ensemble_dir, pre.version, pre.version, cands, _score_estimators(ctx)
+        )
+    per_task, every = _uncertainty_fields(scored)
+    every = every | ensemble_size_scores(ctx, pre.ensemble_dir, cands)
+    every = every | laplace_scores(ctx, pre.ensemble_dir, [pre.d_pre], cands)
+    round0 = {"evaluation": ev, "per_task_uncertainty": per_task, "uncertainty": every}
+    state = read_json(pre.state_path, {})
+    state["round0"] = round0
+    write_json(pre.state_path, state)
+    return round0
 
 
 # ---- the arms of one seed ---------------------------------------------------------------------
@@ -182,9 +226,12 @@ def run_arms(ctx: Context, seed: int) -> dict[str, list[RoundManifest]]:
     """Every arm of ``seed`` after its (shared) pretraining; arm name -> its manifests.
 
     With ``executor.overlap_arms`` the arms run as concurrent chains once Pi_0 exists: they
-    share nothing but the service (one version at a time: ``ctx.service_lock``) and the
+    share nothing but the service (one version at a time: ``ctx.service_lease``) and the
     executors (one stage's jobs at a time each), so one arm's rollouts run while another's
-    members train, and every chain computes exactly what it would alone.
+    members train, and every chain computes exactly what it would alone. Round 0's rollouts
+    are one more chain (``evaluate_round0``) when every arm shares one Pi_0: the arms' first
+    selections need only its pool scores, so the rollouts run after the arms' first
+    demonstrations, while the members train on them.
     """
     cfg = ctx.config
     pretrained: dict[int, Pretrained] = {}
@@ -196,33 +243,70 @@ def run_arms(ctx: Context, seed: int) -> dict[str, list[RoundManifest]]:
                 pretrained[m] = pretrain_stage(ctx, seed, m)
             out[arm.name] = run_arm(ctx, arm, seed, pretrained[m])
         return out
-    from concurrent.futures import ThreadPoolExecutor
 
+    # Several Pi_0 (arms of different ensemble sizes) keep round 0 before the arms: a deferred
+    # round 0 holds its Pi_0's lease until its own arms have collected, which would hold up
+    # the arms of the other Pi_0 before their first selection.
+    one_pi0 = len({cfg.members_of(arm) for arm in cfg.arms}) == 1
     for arm in cfg.arms:
         m = cfg.members_of(arm)
         if m not in pretrained:
-            pretrained[m] = pretrain_stage(ctx, seed, m)
-    with ThreadPoolExecutor(len(cfg.arms), thread_name_prefix="arm") as chains:
+            pretrained[m] = pretrain_stage(ctx, seed, m, defer_round0=one_pi0)
+    first_demos = {arm.name: threading.Event() for arm in cfg.arms}
+    with ThreadPoolExecutor(len(cfg.arms) + 1, thread_name_prefix="chain") as chains:
+        round0 = None
+        pre = next(iter(pretrained.values())) if one_pi0 else None
+        if pre is not None and pre.round0 is None:
+            leased = threading.Event()
+            round0 = chains.submit(evaluate_round0, ctx, pre, list(first_demos.values()), leased)
+            while not leased.wait(0.1):  # the lease on Pi_0 first, so no arm can take another
+                if round0.done():
+                    round0.result()  # raises what stopped it
         futures = {
-            arm.name: chains.submit(run_arm, ctx, arm, seed, pretrained[cfg.members_of(arm)])
+            arm.name: chains.submit(
+                run_arm,
+                ctx,
+                arm,
+                seed,
+                pretrained[cfg.members_of(arm)],
+                round0,
+                first_demos[arm.name],
+            )
             for arm in cfg.arms
         }
-        return {name: f.result() for name, f in futures.items()}
+        out = {name: f.result() for name, f in futures.items()}
+        if round0 is not None:
+            round0.result()
+        return out
 
 
 # ---- one arm x seed: the rounds --------------------------------------------------------------
 
 
-def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[RoundManifest]:
-    cfg = ctx.config
-    run = run_name(arm, seed)
-    run_dir = ctx.root / "runs" / run
-    d_new = run_dir / "d_new"
-    cands = candidates(ctx)
+def run_arm(
+    ctx: Context,
+    arm: ArmConfig,
+    seed: int,
+    pre: Pretrained,
+    round0: Future | None = None,
+    first_demos: threading.Event | None = None,
+) -> list[RoundManifest]:
+    """The arm's rounds. ``round0``: round 0's results when ``pre`` has none yet (its manifest
+    is written once they exist); ``first_demos`` is set once round 1's demonstrations are in
+    (or the arm stops), which is what round 0's deferred rollouts wait for."""
+    try:
+        return _rounds(ctx, arm, seed, pre, round0, first_demos)
+    finally:
+        if first_demos is not None:
+            first_demos.set()  # an arm that failed must not leave round 0 waiting
+
+
+def _round0_manifest(
+    ctx: Context, run: str, arm: ArmConfig, seed: int, pre: Pretrained, r0: dict
+) -> RoundManifest:
     m0_path = manifest_path(ctx.root, run, 0)
     if not m0_path.is_file():
-        r0 = pre.round0
-        m0 = _base_manifest(cfg.name, run, arm, seed, 0)
+        m0 = _base_manifest(ctx.config.name, run, arm, seed, 0)
         m0.stages_done = list(STAGES)
         m0.stage = "done"
         m0.evaluation = r0["evaluation"]
@@ -234,7 +318,27 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
         m0.num_demos = 0
         m0.versions = {"ensemble": pre.version}
         write_json(m0_path, m0.to_json())
-    manifests = [RoundManifest.load(m0_path)]
+    return RoundManifest.load(m0_path)
+
+
+def _rounds(
+    ctx: Context,
+    arm: ArmConfig,
+    seed: int,
+    pre: Pretrained,
+    round0: Future | None,
+    first_demos: threading.Event | None,
+) -> list[RoundManifest]:
+    cfg = ctx.config
+    run = run_name(arm, seed)
+    run_dir = ctx.root / "runs" / run
+    d_new = run_dir / "d_new"
+    cands = candidates(ctx)
+    if pre.round0 is None and round0 is None:
+        raise RuntimeError(f"{run}: round 0 of {pre.version} was neither run nor started")
+    ready = pre.round0 if pre.round0 is not None else round0.result() if round0.done() else None
+    # manifests[0] is round 0's, filled in below once its results exist
+    manifests = [_round0_manifest(ctx, run, arm, seed, pre, ready) if ready else None]
     prev_dir, prev_version = pre.ensemble_dir, pre.version
     for r in range(1, cfg.rounds + 1):
         path = manifest_path(ctx.root, run, r)
@@ -272,7 +376,7 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
                     prev_dir, d_new, _collected(manifests), stable_seed("amf", seed, r) % (2**31)
                 )
                 amf_s = time.perf_counter() - t_amf
-            with ctx.service_lock:  # the service serves prev_version until the queries are in
+            with ctx.service_lease.hold(prev_version):  # served until the queries are in
                 t0 = time.perf_counter()  # the stage's own time, not the wait for the service
                 ctx.link.serve(prev_dir, prev_version)
                 render_pool(ctx, cands)
@@ -322,6 +426,8 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
             m.collection = _collect(ctx, m.selection.queries, d_new, run, r, seed)
             m.timings["collect_s"] = time.perf_counter() - t0
             save("collect")
+        if first_demos is not None:
+            first_demos.set()  # round 0's deferred rollouts may start: the members train now
 
         if "train" not in done:
             keys = [
@@ -350,7 +456,7 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
             save("train")
 
         if "evaluate" not in done:
-            with ctx.service_lock:  # rollouts and pool scores both of this round's version
+            with ctx.service_lease.hold(version):  # rollouts and pool scores of this version
                 t0 = time.perf_counter()
                 ev, scored = evaluate_and_score(
                     ctx, ens_dir, version, version, cands, _score_estimators(ctx, arm)
@@ -370,6 +476,8 @@ def run_arm(ctx: Context, arm: ArmConfig, seed: int, pre: Pretrained) -> list[Ro
 
         manifests.append(m)
         prev_dir, prev_version = ens_dir, version
+    if manifests[0] is None:
+        manifests[0] = _round0_manifest(ctx, run, arm, seed, pre, round0.result())
     return manifests
 
 

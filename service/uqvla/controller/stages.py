@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections import defaultdict
 from collections.abc import Sequence
@@ -15,6 +14,7 @@ import numpy as np
 from uqvla.controller.config import ExperimentConfig
 from uqvla.controller.pool import Candidate, candidate_dicts, missing_renders, render_job
 from uqvla.controller.service_link import CALL_TIMEOUT_S, ServiceLink
+from uqvla.controller.version_lease import VersionLease
 from uqvla.controller.workers import Workers, stable_seed
 from uqvla_sim.dataset import check_collect
 from uqvla_sim.jobs import EpisodeJob, JobResult
@@ -33,8 +33,9 @@ class Context:
     operator_poll_s: float = 5.0
     operator_timeout_s: float | None = None
     # Held while a stage needs the service to serve one particular version (select,
-    # evaluate + pool scoring): concurrent arm chains take turns on the one service.
-    service_lock: threading.RLock = field(default_factory=threading.RLock)
+    # evaluate + pool scoring): concurrent chains take turns on the one service, and share it
+    # while they need the same version.
+    service_lease: VersionLease = field(default_factory=VersionLease)
 
     @property
     def pool_id(self) -> str:
