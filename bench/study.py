@@ -11,12 +11,14 @@ datasets), cut down from a config: the first ``--tasks`` target and pretraining 
 - new: one process per member at 1 thread (``training.parallel_members``) with the fused AdamW
   kernel, K = ``--k`` environments per worker in lockstep, demonstrations published in batches
   (``executor.demos_per_append``, default 8), the arms of a seed as concurrent chains
-  (``executor.overlap_arms``), each evaluation's pool scored while its rollouts run
-  (``executor.overlap_pool_scores``; serial: after them), and the embedded service's torch at
-  1 intra-op thread (``service.torch_threads``; the serial run keeps torch's default, 2 here).
-  Worker processes freeze their imports for the garbage collector (``uqvla_sim.heap``) in both
-  runs: that is not a setting. Pool scores fill
-  the selection cache in both runs (that is not a setting), so neither run scores a pool twice.
+  (``executor.overlap_arms``; round 0's rollouts are one more chain, run while the members
+  fine-tune on the arms' first demonstrations), each evaluation's pool scored while its
+  rollouts run (``executor.overlap_pool_scores``; serial: after them), and the embedded
+  service's torch at 1 intra-op thread (``service.torch_threads``; the serial run keeps
+  torch's default, 2 here). In both runs, worker processes freeze their imports for the
+  garbage collector (``uqvla_sim.heap``), envs that never render are built without a GL
+  context, and pool scores fill the selection cache (neither run scores a pool twice): none
+  of these is a setting.
 
 Physics: the serial run steps robosuite with its own ``env.step``, the new run with
 ``step_control``'s default (one forward per substep, the OSC substep without robosuite's
