@@ -7,9 +7,10 @@ immediately; its job goes back to the front of the queue and runs on another, fr
 worker process. Results are stored by job id, first one wins, so nothing is counted twice.
 
 Episodes go to the worker most likely to have their environment cached (``_pick``): building a
-tabletop scene costs ~1.5 CPU s, and a study with more tasks than a worker caches (10 against
-6) rebuilt one for every second rollout when jobs went to whichever worker was free. Which
-worker runs an episode never changes its numbers (its seeds are its own).
+tabletop scene costs ~1.1 CPU s with a GL context (~0.2 s without), and a study with more
+tasks than a worker caches (10 against 6) rebuilt one for every second rollout when jobs went
+to whichever worker was free. Which worker runs an episode never changes its numbers (its
+seeds are its own).
 """
 
 from __future__ import annotations
