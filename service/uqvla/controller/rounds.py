@@ -337,8 +337,16 @@ def _rounds(
     if pre.round0 is None and round0 is None:
         raise RuntimeError(f"{run}: round 0 of {pre.version} was neither run nor started")
     ready = pre.round0 if pre.round0 is not None else round0.result() if round0.done() else None
-    # manifests[0] is round 0's, filled in below once its results exist
+    # manifests[0] is round 0's; while its rollouts still run, its file is written the moment
+    # they finish (for the dashboard), and the list gets it after the arm's last round
     manifests = [_round0_manifest(ctx, run, arm, seed, pre, ready) if ready else None]
+    if ready is None:
+
+        def write_round0(done: Future) -> None:
+            if done.exception() is None:
+                _round0_manifest(ctx, run, arm, seed, pre, done.result())
+
+        round0.add_done_callback(write_round0)
     prev_dir, prev_version = pre.ensemble_dir, pre.version
     for r in range(1, cfg.rounds + 1):
         path = manifest_path(ctx.root, run, r)
