@@ -88,6 +88,27 @@ def test_incompatible_options_never_share_a_pass(tiny_ensemble):
     assert all(r.batch_size == 3 for r in results)
 
 
+def test_a_pass_group_never_shares_a_pass_with_other_requests(tiny_ensemble):
+    """Pool scoring's group: equal options, yet its chunk is a pass of its own."""
+    rng = np.random.default_rng(2)
+    opts = ScoreOptions(num_samples=2, num_steps=4)
+    gated = GatedScore()
+    gated.gate.set()
+
+    async def main():
+        engine = _engine(tiny_ensemble, gated, max_batch=8, max_wait_ms=50)
+        await engine.start()
+        pool = engine.submit([make_obs(rng) for _ in range(3)], [0, 1, 2], opts, 30, group="pool")
+        acts = [engine.submit([make_obs(rng)], [10 + i], opts, 30) for i in range(2)]
+        results = await asyncio.gather(pool, *acts)
+        await engine.stop()
+        return results
+
+    results = asyncio.run(main())
+    assert sorted(gated.batch_sizes) == [2, 3]
+    assert [r.batch_size for r in results] == [3, 2, 2]
+
+
 def test_max_batch_splits_and_queue_bound_rejects(tiny_ensemble):
     gated = GatedScore()
     opts = ScoreOptions(num_samples=2, num_steps=4)

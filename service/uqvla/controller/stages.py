@@ -263,8 +263,9 @@ def evaluate_and_score(
     them, its passes (every calibration estimator, ~4.5 CPU s for 24 candidates in
     bench/study.py) ran on the service alone: one core idle, and another arm waiting for the
     service. Beside the rollouts they fill what the rollouts leave idle (the simulation between
-    act calls, the batch that finishes last). The numbers do not change: pool passes never
-    share a pass with act calls (other options), and every observation has its own seed.
+    act calls, the batch that finishes last). The numbers do not change: the engine runs pool
+    chunks as passes of their own (its pool group), so the pool is scored in the same passes
+    as after the rollouts, and every observation has its own seed.
     """
     ctx.link.serve(ensemble_dir, version)  # both parts must see this version
     if not ctx.config.executor.overlap_pool_scores:

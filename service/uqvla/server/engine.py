@@ -6,7 +6,10 @@
             -> resolve each request's future with its rows and timings.
 
 Requests with different sampling options (B, N_s, noise mode, estimators) never share a
-pass; the oldest request's options pick the group, the others wait for a later step. The
+pass, nor do requests of different ``group``s (pool scoring passes its own: a pass's numbers
+depend on its composition at ~1e-8, so a pool is scored in the same chunks whatever act calls
+arrive meanwhile); the oldest request's options and group pick the pass, the others wait for a
+later step. The
 queue is bounded (``QueueFull`` -> RESOURCE_EXHAUSTED / 503), deadlines are checked before
 compute, and per-observation seeds make results independent of how requests were batched.
 A pass asks ``_nobody_waits`` between Euler steps and is abandoned once every request in it
@@ -68,6 +71,7 @@ class _Item:
     future: asyncio.Future
     enqueued: float
     deadline: float
+    group: str = ""
     size: int = field(init=False)
 
     def __post_init__(self) -> None:
@@ -154,6 +158,7 @@ class Engine:
         seeds: Sequence[int],
         options: ScoreOptions,
         timeout_s: float,
+        group: str = "",
     ) -> EngineResult:
         if self._closing or self._wakeup is None:
             raise ShuttingDown("the server is shutting down")
@@ -172,6 +177,7 @@ class Engine:
             future=asyncio.get_running_loop().create_future(),
             enqueued=now,
             deadline=now + timeout_s,
+            group=group,
         )
         self._pending.append(item)
         self._queued_obs += n
@@ -247,9 +253,9 @@ class Engine:
                 item.future.set_exception(DeadlineExceeded("deadline passed while queued"))
                 continue
             if key is None:
-                key = item.options
+                key = (item.options, item.group)
             fits = size == 0 or size + item.size <= self.max_batch
-            if item.options == key and fits:
+            if (item.options, item.group) == key and fits:
                 batch.append(item)
                 size += item.size
                 self._queued_obs -= item.size

@@ -15,6 +15,8 @@ from uqvla.server.service_context import ServiceContext, blocking, rpc
 from uqvla.server.store import CandidateRow
 from uqvla_client.v1 import uncertainty_pb2 as pb
 
+POOL_GROUP = "pool"  # the engine's pass group of pool scoring (ScorePool, SelectQueries)
+
 
 def score_cache_key(num_samples: int, num_steps: int, noise_mode: str, seed_base: int) -> str:
     """Everything besides ensemble version and estimator that changes a cached pool score."""
@@ -165,7 +167,10 @@ class PoolService:
             part = missing[start : start + chunk]
             obs = await blocking(decode, part)
             seeds = [(base + i) % SEED_MOD for i, _ in part]
-            result = await ctx.engine.submit(obs, seeds, options, deadline(ctx, timeout_s))
+            # a pass of its own (group): the chunk's scores do not depend on concurrent act calls
+            result = await ctx.engine.submit(
+                obs, seeds, options, deadline(ctx, timeout_s), group=POOL_GROUP
+            )
             if result.version != version:  # a reload landed mid-scoring: start over on the new one
                 return await self.pool_scores(
                     pool_id, options_pb, candidates, estimators, timeout_s
