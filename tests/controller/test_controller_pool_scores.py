@@ -63,8 +63,8 @@ def _count_passes(link: ServiceLink) -> Counter:
     real = engine.submit
     seen: Counter = Counter()
 
-    async def submit(observations, seeds, options, timeout):
-        result = await real(observations, seeds, options, timeout)
+    async def submit(observations, seeds, options, timeout, **kw):
+        result = await real(observations, seeds, options, timeout, **kw)
         for obs in observations:
             seen[(result.version, np.asarray(obs.state).tobytes())] += 1
         return result
