@@ -9,9 +9,9 @@ Requests with different sampling options (B, N_s, noise mode, estimators) never 
 pass, nor do requests of different ``group``s (pool scoring passes its own: a pass's numbers
 depend on its composition at ~1e-8, so a pool is scored in the same chunks whatever act calls
 arrive meanwhile); the oldest request's options and group pick the pass, the others wait for a
-later step. The
-queue is bounded (``QueueFull`` -> RESOURCE_EXHAUSTED / 503), deadlines are checked before
-compute, and per-observation seeds make results independent of how requests were batched.
+later step. The queue is bounded (``QueueFull`` -> RESOURCE_EXHAUSTED / 503), deadlines are
+checked before compute, and per-observation seeds make results independent of how requests
+were batched up to that ~1e-8 rounding.
 A pass asks ``_nobody_waits`` between Euler steps and is abandoned once every request in it
 has passed its deadline or lost its caller (issue 11: the engine never finishes a batch
 nobody waits for, so one huge call with a short deadline cannot stall the next callers).
