@@ -146,6 +146,38 @@ def test_ray_cluster_unreachable_is_one_line_naming_the_address() -> None:
     assert time.monotonic() - start < 30  # no minute of Ray's own reconnect attempts
 
 
+def test_a_local_ray_start_gives_the_gcs_longer_than_rays_30_s(monkeypatch) -> None:
+    # CI once saw a local start fail at Ray's default 30 s wait for the GCS port on a busy
+    # 2-core machine. ray.init is replaced only to read what Ray's head start would see.
+    ray = pytest.importorskip("ray")
+    import inspect
+
+    import ray._private.node as ray_node
+
+    from uqvla_sim.executor import ray_executor
+
+    env = ray_executor.GCS_PORT_WAIT_ENV
+    assert env in inspect.getsource(ray_node)  # the name this Ray reads the wait from
+    monkeypatch.delenv(env, raising=False)
+    seen: list[str | None] = []
+
+    def init(**kwargs):
+        seen.append(os.environ.get(env))
+        raise TimeoutError("Timed out waiting for file gcs_server_port")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", init)
+    with pytest.raises(ray_executor.ClusterUnreachable, match="Timed out waiting"):
+        make_executor("ray", 1)
+    assert seen == [str(ray_executor.LOCAL_GCS_PORT_WAIT_S)]
+    assert env not in os.environ  # restored: nothing after the start sees it
+
+    monkeypatch.setenv(env, "7")  # an operator's own setting wins
+    with pytest.raises(ray_executor.ClusterUnreachable):
+        make_executor("ray", 1)
+    assert seen[-1] == "7"
+
+
 def test_uqvla_run_with_an_unreachable_ray_cluster_prints_one_line(tmp_path) -> None:
     import subprocess
     import sys

@@ -9,9 +9,11 @@ events travel back through a ``ray.util.queue.Queue``.
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from typing import Any
 
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
@@ -20,6 +22,11 @@ from uqvla_sim.jobs import CallJob, EpisodeJob, JobResult, WorkerContext, run_jo
 
 RAY_OPTIONS = ("num_cpus", "num_gpus", "memory")
 CONNECT_TIMEOUT_S = 5.0
+# How long a local cluster's start waits for its GCS to publish its port. Ray's default is 30 s,
+# which a 2-core machine running other work can pass (seen in CI: "Timed out waiting for file
+# .../gcs_server_port"); the start is otherwise sound, so wait longer instead of failing.
+LOCAL_GCS_PORT_WAIT_S = 120
+GCS_PORT_WAIT_ENV = "RAY_gcs_server_port_wait_time_s"
 
 
 def ray_options(resources: tuple[tuple[str, float], ...]) -> dict[str, Any]:
@@ -58,6 +65,23 @@ def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         raise ClusterUnreachable(
             f"executor: the Ray cluster at {address} is unreachable ({exc.strerror or exc})"
         ) from None
+
+
+@contextmanager
+def local_start_patience():
+    """Give a local cluster's GCS ``LOCAL_GCS_PORT_WAIT_S`` to start, unless the user set it.
+
+    Ray reads the wait from the environment while ``ray.init`` starts the head node in this
+    process; the variable is restored afterwards so nothing else sees it.
+    """
+    if GCS_PORT_WAIT_ENV in os.environ:
+        yield
+        return
+    os.environ[GCS_PORT_WAIT_ENV] = str(LOCAL_GCS_PORT_WAIT_S)
+    try:
+        yield
+    finally:
+        os.environ.pop(GCS_PORT_WAIT_ENV, None)
 
 
 _CONTEXT: WorkerContext | None = None  # one per Ray worker process, reused across tasks
@@ -106,7 +130,11 @@ class RayExecutor(Executor):
             else:
                 check_reachable(address)
             try:
-                ray.init(address=address, **kwargs)
+                if address is None:
+                    with local_start_patience():
+                        ray.init(**kwargs)
+                else:
+                    ray.init(address=address, **kwargs)
             except Exception as exc:  # noqa: BLE001 - one line naming the address, not a trace
                 raise ClusterUnreachable(
                     f"executor: cannot connect to the Ray cluster at {address}: "
