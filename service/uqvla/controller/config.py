@@ -496,14 +496,40 @@ _ADDED_LATER = {
     ("policy", "checkpoint"): None,
     ("service", "device"): "cpu",
 }
+# Added later too, but written into config.json for a while: a folder may hold them or not, and
+# either resumes (config_matches). They change when things run or which threads run them, not a
+# number in the folder.
+_ADDED_LATER_WRITTEN = {
+    ("executor", "overlap_pool_scores"): True,
+    ("service", "torch_threads"): None,
+}
+
+
+def _without_defaults(data: dict, added: dict) -> dict:
+    for key, unused in _OMITTED_WHEN_UNUSED.items():
+        if key in data and data[key] == unused:
+            del data[key]
+    for (section, key), value in added.items():
+        if key in data.get(section, {}) and data[section][key] == value:
+            del data[section][key]
+    return data
 
 
 def config_to_json(config: ExperimentConfig) -> str:
-    data = config.model_dump(mode="json")
-    for key, unused in _OMITTED_WHEN_UNUSED.items():
-        if data.get(key) == unused:
-            del data[key]
-    for (section, key), value in _ADDED_LATER.items():
-        if data[section][key] == value:
-            del data[section][key]
+    data = _without_defaults(config.model_dump(mode="json"), _ADDED_LATER)
     return json.dumps(data, indent=2, sort_keys=True) + "\n"
+
+
+def config_matches(stored_text: str, config: ExperimentConfig) -> bool:
+    """Whether a folder's config.json is this config, whichever later fields it was written with."""
+    if stored_text == config_to_json(config):
+        return True
+    try:
+        stored = json.loads(stored_text)
+    except ValueError:
+        return False
+    if not isinstance(stored, dict):
+        return False
+    added = {**_ADDED_LATER, **_ADDED_LATER_WRITTEN}
+    current = _without_defaults(config.model_dump(mode="json"), added)
+    return _without_defaults(stored, added) == current

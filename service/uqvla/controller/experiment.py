@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from uqvla.controller.atomic import read_json, write_json
-from uqvla.controller.config import ExperimentConfig, config_to_json
+from uqvla.controller.config import ExperimentConfig, config_matches, config_to_json
 from uqvla.controller.datasets import published_keys
 from uqvla.controller.failure_calibration import collect_calibration
 from uqvla.controller.final_policy import final_policy, rollout_row
@@ -38,7 +38,7 @@ def _check_config(root: Path, config: ExperimentConfig) -> None:
     path = root / "config.json"
     text = config_to_json(config)
     if path.is_file():
-        if path.read_text() != text:
+        if not config_matches(path.read_text(), config):
             raise ValueError(
                 f"config: {root} was started with a different config ({path}); "
                 "use a new --out folder or the original config"
