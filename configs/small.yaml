@@ -17,6 +17,8 @@
 # Measured on the 2026-12-24 machine (AMD EPYC 2.0 GHz, 2 cores; docs/benchmarks.md, "The resized
 # study"): the 3 seeds took 3 h 40 min wall with both cores busy, not 100 min; a seed took 52-91
 # min as the shared VM's speed varied (physics 15-38 ms per control step for the same rollouts).
+# After the study-loop throughput work, on the faster 2026-12-25 machine (physics 7.7 ms per
+# step): 1 h 04 min wall, 6,736 CPU s, 18-23 min per seed.
 # What the budget does not buy, said plainly: the issue aimed at >= 16 evaluation rollouts per
 # task and N = 10 calibration successes; at ~3.5 core-s per rollout that study is ~6 h here. The
 # findings therefore read most comparisons as "not resolved at this size", with intervals.
