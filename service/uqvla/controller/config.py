@@ -497,8 +497,8 @@ _ADDED_LATER = {
     ("service", "device"): "cpu",
 }
 # Added later too, but written into config.json for a while: a folder may hold them or not, and
-# either resumes (config_matches). They change when things run or which threads run them, not a
-# number in the folder.
+# either resumes (config_matches). A folder without them ran with these defaults, so only these
+# values count as equal to a missing key.
 _ADDED_LATER_WRITTEN = {
     ("executor", "overlap_pool_scores"): True,
     ("service", "torch_threads"): None,
