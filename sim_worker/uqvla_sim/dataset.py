@@ -460,15 +460,19 @@ def check_collect(
     _check_suites(root, episode_metadata(root) if exists else [], task_ids, allow_mixed_suites)
     if not exists:
         return
-    from lerobot.datasets.io_utils import load_info
-
-    info = load_info(root)
-    if info.fps != fps:
-        raise DatasetLayoutError("fps", f"dataset {root} has fps {info.fps}, collection uses {fps}")
-    layout = Layout.of(root, info.features)
+    # meta/info.json read as JSON, not with LeRobot's load_info: importing lerobot.datasets
+    # costs 4-7 s of one core holding the GIL (it pulls in transformers), and the controller
+    # calls this before every round's collection, with its embedded service in the same process.
+    info = json.loads((root / _INFO).read_text())
+    if info.get("fps") != fps:
+        raise DatasetLayoutError(
+            "fps", f"dataset {root} has fps {info.get('fps')}, collection uses {fps}"
+        )
+    features = info.get("features") or {}
+    layout = Layout.of(root, features)
     for task_id in task_ids:
         wanted = expected_features(task_id, camera_size=camera_size, render=render, layout=layout)
-        check_layout(info.features, wanted, where=f"dataset {root} ({task_id}): ")
+        check_layout(features, wanted, where=f"dataset {root} ({task_id}): ")
 
 
 def expected_features(

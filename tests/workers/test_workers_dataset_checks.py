@@ -100,3 +100,35 @@ def test_expected_features_are_what_a_real_env_records() -> None:
             assert demo.lerobot_features() == expected_features(TASK, camera_size=64, render=render)
     finally:
         env.close()
+
+
+def test_another_fps_is_refused_naming_fps(tmp_path: Path) -> None:
+    import json
+
+    root = tmp_path / "demos"
+    DemonstrationWriter(root).append(make_demo(1, 2, size=8, task_id=TASK))
+    check_collect(root, [TASK], camera_size=8)  # the dataset as written fits
+    info_path = root / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info_path.write_text(json.dumps(info | {"fps": info["fps"] + 1}))
+    with pytest.raises(DatasetLayoutError) as err:
+        check_collect(root, [TASK], camera_size=8)
+    assert err.value.field == "fps"
+
+
+def test_checking_an_existing_dataset_does_not_import_lerobot(tmp_path: Path) -> None:
+    """The controller checks D_new before every round's collection, in the process that hosts
+    the service: importing lerobot.datasets there cost 4-7 s of one core holding the GIL."""
+    import subprocess
+    import sys
+
+    root = tmp_path / "demos"
+    DemonstrationWriter(root).append(make_demo(1, 2, size=8, task_id=TASK))
+    code = (
+        "import sys\n"
+        "from uqvla_sim.dataset import check_collect\n"
+        f"check_collect({str(root)!r}, [{TASK!r}], camera_size=8)\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('lerobot', 'transformers')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
