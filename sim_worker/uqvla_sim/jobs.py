@@ -16,7 +16,7 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from uqvla_sim.runner import (
     MODES,
@@ -35,6 +35,12 @@ EventSink = Callable[[str, str, dict], None]  # (kind, job_id, data)
 # A cached robosuite env with its offscreen renderer holds ~0.5 GB; a worker that has seen
 # every task of a suite would otherwise keep them all (12 envs measured at 5.8 GB per worker).
 MAX_CACHED_ENVS = 6
+
+
+class SharedQueue(Protocol):
+    def take(self, n: int) -> list[tuple[EpisodeJob, int]]: ...
+
+    def done(self, result: JobResult) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -89,6 +95,10 @@ class EpisodeBatchJob:
     job_id: str
     episodes: tuple[EpisodeJob, ...]
     slots: int = 1
+    # Rollouts of the local executor's shared queue (``submit_lockstep``): free slots also take
+    # episodes from that queue once ``episodes`` are used up (``WorkerContext.queue``), and each
+    # episode's result goes back the moment it ends. Elsewhere (no queue) a plain batch.
+    refill: bool = False
 
     def __post_init__(self) -> None:
         if not self.job_id:
@@ -97,6 +107,8 @@ class EpisodeBatchJob:
             raise ValueError(f"slots: must be >= 1, got {self.slots}")
         if not self.episodes:
             raise ValueError("episodes: at least one episode is required")
+        if self.refill and self.collects:
+            raise ValueError("refill: only rollouts take episodes from a shared queue")
         first = self.episodes[0]
         for e in self.episodes:
             if (e.mode == "collect") != self.collects:
@@ -187,6 +199,10 @@ class WorkerContext:
         # record it as ``env_build_s``, so a study's manifests show what cache misses cost.
         self.last_build_s = 0.0
         self.last_key: tuple = ()
+        # The executor's shared queue of rollouts, where the worker has one (local processes):
+        # ``take(n)`` -> up to n (EpisodeJob, attempt) pairs; ``done(result)`` -> one episode's
+        # result, sent as soon as it ends.
+        self.queue: SharedQueue | None = None
 
     @staticmethod
     def needs_render(job: Any) -> bool:
@@ -320,11 +336,16 @@ def _run_batch(
 ) -> dict[str, JobResult]:
     ctx.max_envs = max(ctx.max_envs, batch.slots)  # every slot's env must stay open
     client = ctx.client(batch.episodes[0])
+    episodes = [(job, attempt) for job in batch.episodes]  # grows with the shared queue's
     started: dict[int, float] = {}
     build_s: dict[int, float] = {}
     in_use: dict[int, tuple] = {}  # slot -> key of the env its episode steps
+    results: dict[str, JobResult] = {}
+    shared = ctx.queue if batch.refill else None
 
-    def start(job: EpisodeJob, i: int) -> Callable[[int], PolicyEpisode]:
+    def start(i: int) -> Callable[[int], PolicyEpisode]:
+        job, tries = episodes[i]
+
         def make(slot: int) -> PolicyEpisode:
             started[i] = time.perf_counter()
             keep = {k for s, k in in_use.items() if s != slot}
@@ -336,33 +357,47 @@ def _run_batch(
                 job.init_state_id,
                 job.runner,
                 job.mode,
-                safe_id(f"{job.job_id}-a{attempt}-{uuid.uuid4().hex[:8]}"),
+                safe_id(f"{job.job_id}-a{tries}-{uuid.uuid4().hex[:8]}"),
                 job.service,
             )
 
         return make
 
-    def on_decision(i: int, d) -> None:
-        emit("decision", batch.job_id, {"episode": batch.episodes[i].job_id, "step": d.step})
+    def more(n: int) -> list[Callable[[int], PolicyEpisode]]:
+        taken = shared.take(n) if shared is not None else []
+        for job, _ in taken:
+            if (job.service, job.token) != (batch.episodes[0].service, batch.episodes[0].token):
+                raise ValueError(f"episodes: {job.job_id} uses another service than its batch")
+        episodes.extend(taken)
+        return [start(i) for i in range(len(episodes) - len(taken), len(episodes))]
 
-    outcomes = run_policy_episodes(
-        [start(job, i) for i, job in enumerate(batch.episodes)],
-        client,
-        batch.slots,
-        on_decision=on_decision,
-    )
-    results = {}
-    for i, (job, outcome) in enumerate(zip(batch.episodes, outcomes, strict=True)):
+    def on_decision(i: int, d) -> None:
+        emit("decision", batch.job_id, {"episode": episodes[i][0].job_id, "step": d.step})
+
+    def on_done(i: int, outcome: EpisodeRecord | BaseException) -> None:
+        job, tries = episodes[i]
         if isinstance(outcome, BaseException):
             code = "UNAVAILABLE" if isinstance(outcome, ServiceUnavailable) else None
             result = _failed(job, code or getattr(outcome, "code", "") or "INTERNAL", outcome)
         else:
             outcome.env_build_s = build_s.get(i, 0.0)
             result = JobResult(job.job_id, "ok", record=outcome)
-        result.task_id, result.attempts, result.worker = job.task_id, attempt, worker_name()
+        result.task_id, result.attempts, result.worker = job.task_id, tries, worker_name()
         result.wall_s = time.perf_counter() - started.get(i, time.perf_counter())
         results[job.job_id] = result
-    return results
+        if shared is not None:  # the executor stores it now: a later death cannot lose it
+            shared.done(result)  # before the event: whoever hears "finished" has the result
+            emit("finished", job.job_id, {"status": result.status})
+
+    run_policy_episodes(
+        [start(i) for i in range(len(episodes))],
+        client,
+        batch.slots,
+        on_decision=on_decision,
+        on_done=on_done,
+        more=more if shared is not None else None,
+    )
+    return {job.job_id: results[job.job_id] for job, _ in episodes}
 
 
 def _run_collect(job: EpisodeJob, ctx: WorkerContext, emit: EventSink) -> JobResult:

@@ -343,6 +343,7 @@ def run_policy_episodes(
     slots: int,
     on_decision: Callable[[int, DecisionRecord], None] | None = None,
     on_done: Callable[[int, EpisodeRecord | BaseException], None] | None = None,
+    more: Callable[[int], Sequence[Callable[[int], PolicyEpisode]]] | None = None,
 ) -> list[EpisodeRecord | BaseException]:
     """Run several episodes, ``slots`` at a time in lockstep; results in the order of ``starts``.
 
@@ -353,16 +354,23 @@ def run_policy_episodes(
     chunk. A slot whose episode ended closes it and takes the next episode from the queue; a
     slot's failure (e.g. the service stayed unavailable) ends only that episode, as the
     exception in its place. More slots than episodes simply leaves slots unused.
+
+    ``more(n)``: asked for up to ``n`` further episodes whenever slots are free and ``starts``
+    is used up (the local executor's shared queue, so a worker whose episodes ended early takes
+    work another worker would have run after its own); its episodes are appended to the
+    results. An empty answer ends the asking.
     """
     from concurrent.futures import ThreadPoolExecutor
 
     if slots < 1:
         raise ValueError(f"slots: must be >= 1, got {slots}")
+    starts = list(starts)
     results: list[EpisodeRecord | BaseException | None] = [None] * len(starts)
     queue = list(range(len(starts)))[::-1]
     free = list(range(slots))[::-1]  # slot numbers, the lowest taken first
     active: dict[int, PolicyEpisode] = {}
     slot_of: dict[int, int] = {}
+    asking = more is not None
 
     def finish(i: int, outcome: EpisodeRecord | BaseException) -> None:
         results[i] = outcome
@@ -372,8 +380,19 @@ def run_policy_episodes(
         if on_done is not None:
             on_done(i, outcome)
 
-    with ThreadPoolExecutor(max_workers=min(slots, max(1, len(starts)))) as pool:
-        while queue or active:
+    def take_more() -> None:
+        nonlocal asking
+        new = list(more(len(free))) if asking else []  # type: ignore[misc]
+        asking = bool(new)
+        queue[:0] = list(range(len(starts), len(starts) + len(new)))[::-1]
+        starts.extend(new)
+        results.extend([None] * len(new))
+
+    threads = slots if asking else min(slots, max(1, len(starts)))
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        while queue or active or asking:
+            if free and not queue:
+                take_more()
             while queue and free:
                 i = queue.pop()
                 slot_of[i] = free.pop()

@@ -123,7 +123,7 @@ def test_batch_jobs_reject_bad_input() -> None:
 @pytest.mark.slow
 def test_controller_workers_deal_rollouts_to_lockstep_batches(service) -> None:
     # The controller's fan-out: the same rollouts through real worker processes with K = 1
-    # and K = 3 (two workers, so 5 episodes become batches of 3 and 2), one result per episode.
+    # and K = 3 (two workers on the shared queue: 3 slots each), one result per episode.
     from uqvla.controller.config import ExecutorConfig
     from uqvla.controller.workers import Workers
 

@@ -101,6 +101,10 @@ class Workers:
             return self._run(self._local(), jobs, desc)
         k = self.config.envs_per_worker
         if k > 1 and all(j.mode in ("evaluate", "calibrate") for j in jobs):
+            executor = self._ensure()
+            if hasattr(executor, "submit_lockstep"):  # local processes: one shared queue
+                return self._run(executor, jobs, desc, lockstep=k)
+            # Ray: a fixed share per worker (its tasks cannot ask the controller for more)
             n = min(self.config.workers, len(jobs))
             batches = [
                 EpisodeBatchJob(safe_id(f"batch{i}-{jobs[i].job_id}"), tuple(jobs[i::n]), slots=k)
@@ -152,13 +156,17 @@ class Workers:
                     )
         return {j.job_id: out[j.job_id] for j in jobs}
 
-    def _run(self, executor, jobs, desc: str, unit: str = "ep") -> dict[str, JobResult]:
+    def _run(
+        self, executor, jobs, desc: str, unit: str = "ep", lockstep: int = 0
+    ) -> dict[str, JobResult]:
         with self._lock:
             busy = self._busy.setdefault(id(executor), threading.Lock())
         with busy:
-            return self._run_unlocked(executor, jobs, desc, unit)
+            return self._run_unlocked(executor, jobs, desc, unit, lockstep)
 
-    def _run_unlocked(self, executor, jobs, desc: str, unit: str) -> dict[str, JobResult]:
+    def _run_unlocked(
+        self, executor, jobs, desc: str, unit: str, lockstep: int
+    ) -> dict[str, JobResult]:
         wanted = [j.job_id for j in jobs]
         sizes = {j.job_id: len(getattr(j, "episodes", ())) or 1 for j in jobs}
         bar = tqdm(total=sum(sizes.values()), desc=desc, unit=unit, leave=False, dynamic_ncols=True)
@@ -170,7 +178,10 @@ class Workers:
                 tqdm.write(f"{desc}: retrying {job_id}: {data.get('reason')}")
 
         wanted_set = set(wanted)
-        executor.submit_all(jobs)
+        if lockstep:  # rollouts, K per worker in lockstep, free slots refilled from one queue
+            executor.submit_lockstep(jobs, lockstep)
+        else:
+            executor.submit_all(jobs)
         results = executor.gather(on_event)
         bar.update(bar.total - bar.n)  # dead-worker results emit no "finished"
         bar.close()

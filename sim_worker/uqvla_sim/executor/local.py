@@ -11,6 +11,12 @@ tabletop scene costs ~1.1 CPU s with a GL context (~0.2 s without), and a study 
 tasks than a worker caches (10 against 6) rebuilt one for every second rollout when jobs went
 to whichever worker was free. Which worker runs an episode never changes its numbers (its
 seeds are its own).
+
+Rollouts submitted with ``submit_lockstep`` share one queue: a worker steps up to K of them in
+lockstep (one batched act call per step) and, whenever a slot frees, asks the parent for the
+next one. A worker whose episodes ended early (successes end before the horizon) so takes
+work the other would have run after its own, where a fixed split per worker left it idle
+while the other finished. Each episode's result comes back the moment it ends.
 """
 
 from __future__ import annotations
@@ -19,20 +25,46 @@ import contextlib
 import multiprocessing as mp
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
 from uqvla_sim.heap import freeze_new_imports
-from uqvla_sim.jobs import MAX_CACHED_ENVS, EpisodeJob, JobResult, WorkerContext, run_job
+from uqvla_sim.jobs import (
+    MAX_CACHED_ENVS,
+    EpisodeBatchJob,
+    EpisodeJob,
+    JobResult,
+    WorkerContext,
+    run_job,
+)
 
 JobFn = Callable[..., JobResult]
 STARTUP_TIMEOUT_S = 300.0  # spawn + imports + first env build, on a loaded 2-core host
 
 
+class _ParentQueue:
+    """The worker's side of the shared rollout queue: requests over its pipe to the parent,
+    which answers only these while the worker runs a job."""
+
+    def __init__(self, conn: Connection) -> None:
+        self._conn = conn
+
+    def take(self, n: int) -> list[tuple[EpisodeJob, int]]:
+        self._conn.send(("take", n))
+        kind, taken = self._conn.recv()
+        if kind != "taken":
+            raise RuntimeError(f"executor: expected the queue's answer, got {kind!r}")
+        return taken
+
+    def done(self, result: JobResult) -> None:
+        self._conn.send(("episode", result))
+
+
 def _worker_main(conn: Connection, job_fn: JobFn) -> None:
     ctx = WorkerContext()
+    ctx.queue = _ParentQueue(conn)
 
     def emit(kind: str, job_id: str, data: dict) -> None:
         conn.send(("event", kind, job_id, data))
@@ -62,6 +94,9 @@ class _Worker:
     assigned_at: float = 0.0
     started_at: float | None = None  # when the worker reported the job started
     state: _JobState | None = None
+    # a lockstep batch's episodes without a result yet, by job id (its own and those it took)
+    group: dict[str, _JobState] = field(default_factory=dict)
+    fits: Callable[[_JobState], bool] | None = None  # which rollouts that batch may take
     dead: bool = False
     # env keys of the single episodes it ran last, most recent last: the executor's guess at
     # what its env cache holds (it does not see the envs of pool renders or lockstep batches;
@@ -73,6 +108,7 @@ class _Worker:
 class _JobState:
     job: EpisodeJob
     deaths: list[str] = field(default_factory=list)
+    slots: int = 0  # > 0: a rollout of the shared queue, run up to this many in lockstep
 
 
 class LocalProcessExecutor(Executor):
@@ -104,8 +140,27 @@ class LocalProcessExecutor(Executor):
         self._queue: deque[_JobState] = deque()
         self._results: dict[str, JobResult] = {}
         self._started = 0
+        self._batches = 0  # lockstep batches made, for their ids
 
     # ---- public ---------------------------------------------------------------------------
+
+    def submit_lockstep(self, jobs: Iterable[EpisodeJob], slots: int) -> list[str]:
+        """Rollouts for the shared queue: each worker steps up to ``slots`` of them in
+        lockstep and refills its free slots from the queue; one result per episode."""
+        if slots < 1:
+            raise ValueError(f"slots: must be >= 1, got {slots}")
+        ids = []
+        for job in jobs:
+            if not isinstance(job, EpisodeJob) or job.mode not in ("evaluate", "calibrate"):
+                raise ValueError(
+                    f"jobs: {getattr(job, 'job_id', job)!r} is not a rollout (evaluate, calibrate)"
+                )
+            if job.job_id in self._submitted:
+                raise ValueError(f"job_id: {job.job_id!r} was already submitted")
+            self._submitted[job.job_id] = job
+            self._queue.append(_JobState(job, slots=slots))
+            ids.append(job.job_id)
+        return ids
 
     def worker_pids(self) -> dict[str, int]:
         return {w.name: w.process.pid for w in self._workers if not w.dead}
@@ -178,22 +233,27 @@ class LocalProcessExecutor(Executor):
             if overdue:
                 w.process.kill()  # noticed as a death by the next wait()
 
-    def _pick(self, worker: _Worker) -> _JobState:
+    def _pick(self, worker: _Worker, fits: Callable[[_JobState], bool] | None = None) -> _JobState:
         """Take the next job for ``worker`` off the queue: a retried job first; else the first
         episode whose env it ran last (cached there); else the first whose env no other worker
-        ran last (so workers split the tasks between them); else the head of the queue."""
-        if self._queue[0].deaths or not self.env_affinity:
-            return self._queue.popleft()
+        ran last (so workers split the tasks between them); else the head of the queue.
+        ``fits``: only jobs it accepts (the caller checked one exists)."""
+        queue = [(i, s) for i, s in enumerate(self._queue) if fits is None or fits(s)]
+        if queue[0][1].deaths or not self.env_affinity:
+            return self._take(worker, queue[0][0])
         others = {k for w in self._workers if w is not worker and not w.dead for k in w.recent}
         choice = fresh = None
-        for i, state in enumerate(self._queue):
+        for i, state in queue:
             key = _env_key(state.job)
             if key is not None and key in worker.recent:
                 choice = i
                 break
             if fresh is None and key is not None and key not in others:
                 fresh = i
-        i = choice if choice is not None else (fresh if fresh is not None else 0)
+        i = choice if choice is not None else (fresh if fresh is not None else queue[0][0])
+        return self._take(worker, i)
+
+    def _take(self, worker: _Worker, i: int) -> _JobState:
         state = self._queue[i]
         del self._queue[i]
         key = _env_key(state.job)
@@ -208,14 +268,54 @@ class LocalProcessExecutor(Executor):
         for worker in self._workers:
             if worker.job is None and not worker.dead and self._queue:
                 state = self._pick(worker)
-                worker.job = state.job
-                worker.attempt = len(state.deaths) + 1
+                if state.slots:
+                    worker.job = self._lockstep_batch(worker, state)
+                    worker.attempt = max(len(s.deaths) + 1 for s in worker.group.values())
+                else:
+                    worker.job, worker.state = state.job, state
+                    worker.attempt = len(state.deaths) + 1
                 worker.assigned_at, worker.started_at = time.monotonic(), None
-                worker.state = state
                 try:
-                    worker.conn.send((state.job, worker.attempt))
+                    worker.conn.send((worker.job, worker.attempt))
                 except (BrokenPipeError, OSError):
                     self._on_death(worker, emit)
+
+    def _lockstep_batch(self, worker: _Worker, first: _JobState) -> EpisodeBatchJob:
+        """``first`` and its share of the queue's rollouts as one lockstep batch for ``worker``:
+        at most ``slots``, and no more than an even split over the idle workers, so every
+        worker starts with work and the rest is taken slot by slot as episodes end."""
+        idle = sum(1 for w in self._workers if w.job is None and not w.dead)
+        fits = self._fits(first)
+        waiting = 1 + sum(1 for s in self._queue if fits(s))
+        states = [first]
+        while len(states) < min(first.slots, -(-waiting // max(1, idle))):
+            states.append(self._pick(worker, fits))
+        self._batches += 1
+        worker.group, worker.fits = {s.job.job_id: s for s in states}, fits
+        return EpisodeBatchJob(
+            f"lockstep-{self._batches}",
+            tuple(s.job for s in states),
+            slots=first.slots,
+            refill=True,
+        )
+
+    @staticmethod
+    def _fits(first: _JobState) -> Callable[[_JobState], bool]:
+        """Rollouts that may share ``first``'s lockstep batch (one client: the same service)."""
+        key = (first.slots, first.job.service, first.job.token)
+        return lambda s: s.slots > 0 and (s.slots, s.job.service, s.job.token) == key
+
+    def _give_more(self, worker: _Worker, n: int) -> None:
+        """Answer a lockstep worker's request for up to ``n`` more rollouts."""
+        taken: list[tuple[EpisodeJob, int]] = []
+        fits = worker.fits
+        while fits is not None and len(taken) < n and any(fits(s) for s in self._queue):
+            state = self._pick(worker, fits)
+            worker.group[state.job.job_id] = state
+            taken.append((state.job, len(state.deaths) + 1))
+        if taken:
+            worker.started_at = time.monotonic()  # the time limit counts per episode taken
+        worker.conn.send(("taken", taken))
 
     def _service(self, worker: _Worker, emit: EventCallback) -> None:
         # Drain everything the worker said before deciding whether it died.
@@ -226,7 +326,16 @@ class LocalProcessExecutor(Executor):
                     _, kind, job_id, data = msg
                     if kind == "started":  # the time limit counts from here, not from spawn
                         worker.started_at = time.monotonic()
+                    lockstep = worker.fits is not None and isinstance(worker.job, EpisodeBatchJob)
+                    if kind == "finished" and lockstep and job_id == worker.job.job_id:
+                        continue  # a lockstep batch: each of its episodes said "finished"
                     emit(kind, job_id, {**data, "worker_name": worker.name})
+                elif msg[0] == "take":
+                    self._give_more(worker, msg[1])
+                elif msg[0] == "episode":  # one rollout of a lockstep batch ended
+                    self._store_episode(worker, msg[1], emit)
+                elif msg[0] == "result" and worker.fits is not None:
+                    self._end_lockstep(worker, msg[1], emit)
                 elif msg[0] == "result":
                     self._store(msg[1], emit)
                     worker.job = worker.state = None
@@ -242,15 +351,46 @@ class LocalProcessExecutor(Executor):
         if not result.ok:
             emit("failed", result.job_id, {"error": result.error or {}})
 
+    def _store_episode(self, worker: _Worker, result: JobResult, emit: EventCallback) -> None:
+        state = worker.group.pop(result.job_id, None)
+        if state is not None:
+            result.attempts = len(state.deaths) + 1
+            self._store(result, emit)
+            worker.started_at = time.monotonic()
+
+    def _end_lockstep(self, worker: _Worker, result: JobResult, emit: EventCallback) -> None:
+        """The batch's own result: every episode the worker did not report one by one (none,
+        unless the batch failed as a whole) gets its result from it."""
+        for job_id, state in list(worker.group.items()):
+            value = result.value if result.ok and isinstance(result.value, dict) else {}
+            episode = value.get(job_id) or JobResult(
+                job_id,
+                "failed",
+                task_id=state.job.task_id,
+                attempts=len(state.deaths) + 1,
+                error=result.error or {"type": "Missing", "message": "no result from the batch"},
+            )
+            self._store_episode(worker, episode, emit)
+        worker.group, worker.fits = {}, None
+        worker.job = worker.state = None
+
     def _on_death(self, worker: _Worker, emit: EventCallback) -> None:
         if worker.dead:
             return
         worker.dead = True
         worker.process.join(timeout=1)
         job, state = worker.job, worker.state
+        states = [state] if state is not None else list(worker.group.values())
         worker.job = worker.state = None
-        if job is None or job.job_id in self._results or state is None:
+        worker.group, worker.fits = {}, None
+        if job is None:
             return
+        for state in states:  # a lockstep batch: every episode that had no result yet
+            if state.job.job_id not in self._results:
+                self._retry_or_fail(worker, state, emit)
+
+    def _retry_or_fail(self, worker: _Worker, state: _JobState, emit: EventCallback) -> None:
+        job = state.job
         state.deaths.append(
             f"{worker.name} (pid {worker.process.pid}) exited with code {worker.process.exitcode}"
         )
