@@ -125,3 +125,34 @@ def test_the_shared_queue_takes_rollouts_only() -> None:
         executor.close()
     with pytest.raises(ValueError, match="refill"):
         EpisodeBatchJob("b", (demo,), refill=True)
+
+
+def test_a_lockstep_batch_spreads_its_slots_over_tasks_and_reuses_free_instances() -> None:
+    # Affinity by task alone gave one worker's 4 slots 4 episodes of one task: 4 instances of
+    # that env to build (18 of 60 rollouts of bench/study.py built an env, against 7 with a
+    # fixed split). A slot now prefers a task whose cached instance no other slot steps.
+    from uqvla_sim.executor.local import _Worker
+
+    jobs = [
+        EpisodeJob(f"{t}{i}", "evaluate", f"tabletop/{t}", i, service="grpc://127.0.0.1:1")
+        for t in ("a", "b", "c")
+        for i in range(4)
+    ]
+    executor = LocalProcessExecutor(2)
+    try:
+        executor.submit_lockstep(jobs, slots=4)
+        first, second = _Worker("w1", None, None), _Worker("w2", None, None)  # type: ignore[arg-type]
+        executor._workers = [first, second]
+        batch = executor._lockstep_batch(first, executor._pick(first))
+        assert [j.job_id for j in batch.episodes] == ["a0", "b0", "c0", "a1"]
+        assert dict(first.recent) == {
+            ("tabletop/a", 128, (), True): 2,
+            ("tabletop/b", 128, (), True): 1,
+            ("tabletop/c", 128, (), True): 1,
+        }
+        # b0 ended: its slot takes b again (its instance is free), not the head of the queue
+        del first.group["b0"]
+        assert executor._pick(first, first.fits).job.job_id == "b1"
+    finally:
+        executor._workers = []
+        executor.close()

@@ -24,7 +24,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import time
-from collections import OrderedDict, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
@@ -98,10 +98,11 @@ class _Worker:
     group: dict[str, _JobState] = field(default_factory=dict)
     fits: Callable[[_JobState], bool] | None = None  # which rollouts that batch may take
     dead: bool = False
-    # env keys of the single episodes it ran last, most recent last: the executor's guess at
-    # what its env cache holds (it does not see the envs of pool renders or lockstep batches;
-    # a wrong guess costs one env build, never a different result)
-    recent: OrderedDict[tuple, None] = field(default_factory=OrderedDict)
+    # env keys of the episodes it ran last, most recent last, each with the most instances of
+    # that env its lockstep slots stepped at once: the executor's guess at what its env cache
+    # holds (it does not see the envs of pool renders; a wrong guess costs one env build,
+    # never a different result)
+    recent: OrderedDict[tuple, int] = field(default_factory=OrderedDict)
 
 
 @dataclass
@@ -235,32 +236,39 @@ class LocalProcessExecutor(Executor):
 
     def _pick(self, worker: _Worker, fits: Callable[[_JobState], bool] | None = None) -> _JobState:
         """Take the next job for ``worker`` off the queue: a retried job first; else the first
-        episode whose env it ran last (cached there); else the first whose env no other worker
-        ran last (so workers split the tasks between them); else the head of the queue.
-        ``fits``: only jobs it accepts (the caller checked one exists)."""
+        episode whose env it has cached and no slot of its lockstep batch is stepping; else the
+        first whose env none of its slots steps and no other worker ran last (so workers split
+        the tasks between them, and a batch's slots different tasks); else the head of the
+        queue. ``fits``: only jobs it accepts (the caller checked one exists)."""
         queue = [(i, s) for i, s in enumerate(self._queue) if fits is None or fits(s)]
         if queue[0][1].deaths or not self.env_affinity:
             return self._take(worker, queue[0][0])
         others = {k for w in self._workers if w is not worker and not w.dead for k in w.recent}
+        busy = self._busy(worker)
         choice = fresh = None
         for i, state in queue:
             key = _env_key(state.job)
-            if key is not None and key in worker.recent:
+            if key is not None and worker.recent.get(key, 0) > busy[key]:
                 choice = i
                 break
-            if fresh is None and key is not None and key not in others:
+            if fresh is None and key is not None and not busy[key] and key not in others:
                 fresh = i
         i = choice if choice is not None else (fresh if fresh is not None else queue[0][0])
         return self._take(worker, i)
+
+    @staticmethod
+    def _busy(worker: _Worker) -> Counter:
+        """Env keys the episodes of the worker's lockstep batch step, or will (one instance each)."""
+        return Counter(k for s in worker.group.values() if (k := _env_key(s.job)) is not None)
 
     def _take(self, worker: _Worker, i: int) -> _JobState:
         state = self._queue[i]
         del self._queue[i]
         key = _env_key(state.job)
         if key is not None:
-            worker.recent[key] = None
+            worker.recent[key] = max(worker.recent.get(key, 0), self._busy(worker)[key] + 1)
             worker.recent.move_to_end(key)
-            while len(worker.recent) > MAX_CACHED_ENVS:
+            while sum(worker.recent.values()) > max(MAX_CACHED_ENVS, len(worker.group) + 1):
                 worker.recent.popitem(last=False)
         return state
 
@@ -287,11 +295,12 @@ class LocalProcessExecutor(Executor):
         idle = sum(1 for w in self._workers if w.job is None and not w.dead)
         fits = self._fits(first)
         waiting = 1 + sum(1 for s in self._queue if fits(s))
-        states = [first]
-        while len(states) < min(first.slots, -(-waiting // max(1, idle))):
-            states.append(self._pick(worker, fits))
+        worker.group, worker.fits = {first.job.job_id: first}, fits
+        while len(worker.group) < min(first.slots, -(-waiting // max(1, idle))):
+            state = self._pick(worker, fits)  # sees the batch's episodes so far
+            worker.group[state.job.job_id] = state
+        states = list(worker.group.values())
         self._batches += 1
-        worker.group, worker.fits = {s.job.job_id: s for s in states}, fits
         return EpisodeBatchJob(
             f"lockstep-{self._batches}",
             tuple(s.job for s in states),
