@@ -17,19 +17,21 @@ _ = service
 MAX_STEPS = (8, 20, 12, 4, 16)  # episodes end on their own, at different decisions
 
 
+def rollout_job(i: int, url: str, max_steps: int) -> EpisodeJob:
+    """Rollout ``ep{i}`` of the first task from init state i, with seeds of its own."""
+    return EpisodeJob(
+        job_id=f"ep{i}",
+        mode="evaluate",
+        task_id=first_task_id(),
+        init_state_id=i,
+        service=url,
+        camera_size=CAMERA_SIZE,
+        runner=RunnerConfig(execute_steps=4, max_steps=max_steps, seed=100 * i, estimators=("gu",)),
+    )
+
+
 def _jobs(url: str) -> list[EpisodeJob]:
-    return [
-        EpisodeJob(
-            job_id=f"ep{i}",
-            mode="evaluate",
-            task_id=first_task_id(),
-            init_state_id=i,
-            service=url,
-            camera_size=CAMERA_SIZE,
-            runner=RunnerConfig(execute_steps=4, max_steps=n, seed=100 * i, estimators=("gu",)),
-        )
-        for i, n in enumerate(MAX_STEPS)
-    ]
+    return [rollout_job(i, url, n) for i, n in enumerate(MAX_STEPS)]
 
 
 def _same_episode(a, b) -> None:

@@ -12,26 +12,13 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from test_workers_batched import _same_episode
-from workers_support import CAMERA_SIZE, first_task_id, grpc_url, service
+from test_workers_batched import _same_episode, rollout_job
+from workers_support import grpc_url, service
 
 from uqvla_sim.executor import LocalProcessExecutor
 from uqvla_sim.jobs import EpisodeBatchJob, EpisodeJob, WorkerContext, run_job
-from uqvla_sim.runner import RunnerConfig
 
 _ = service
-
-
-def _job(i: int, url: str, max_steps: int) -> EpisodeJob:
-    return EpisodeJob(
-        job_id=f"ep{i}",
-        mode="evaluate",
-        task_id=first_task_id(),
-        init_state_id=i,
-        service=url,
-        camera_size=CAMERA_SIZE,
-        runner=RunnerConfig(execute_steps=4, max_steps=max_steps, seed=10 * i, estimators=("gu",)),
-    )
 
 
 @pytest.mark.sim
@@ -41,7 +28,7 @@ def test_a_worker_whose_episodes_end_early_takes_the_rest_of_the_shared_queue(se
     # while the first is still stepping its long ones. A fixed split (every second episode per
     # worker, as before) ran 4 + 4 and left the second worker idle.
     url = grpc_url(service)
-    jobs = [_job(i, url, 160 if i < 2 else 4) for i in range(8)]
+    jobs = [rollout_job(i, url, 160 if i < 2 else 4) for i in range(8)]
     with LocalProcessExecutor(2) as executor:
         executor.submit_lockstep(jobs, slots=2)
         finished: list[str] = []
@@ -82,7 +69,7 @@ def test_a_killed_lockstep_worker_keeps_its_finished_episodes_and_retries_the_re
     # SIGKILLed with ep1 mid-episode. ep0 keeps its result (1 attempt), ep1 runs again in a
     # fresh worker (2 attempts), ep2 and ep3 were still in the queue (1 attempt each).
     url = grpc_url(service)
-    jobs = [_job(i, url, 4 if i == 0 else 40) for i in range(4)]
+    jobs = [rollout_job(i, url, 4 if i == 0 else 40) for i in range(4)]
     pids: list[int] = []
     events: list[tuple[str, str]] = []
 
