@@ -364,10 +364,8 @@ def _run_batch(
         return make
 
     def more(n: int) -> list[Callable[[int], PolicyEpisode]]:
+        # the executor hands out only rollouts for this batch's service (its ``_fits``)
         taken = shared.take(n) if shared is not None else []
-        for job, _ in taken:
-            if (job.service, job.token) != (batch.episodes[0].service, batch.episodes[0].token):
-                raise ValueError(f"episodes: {job.job_id} uses another service than its batch")
         episodes.extend(taken)
         return [start(i) for i in range(len(episodes) - len(taken), len(episodes))]
 

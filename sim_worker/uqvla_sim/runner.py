@@ -382,7 +382,7 @@ def run_policy_episodes(
 
     def take_more() -> None:
         nonlocal asking
-        new = list(more(len(free))) if asking else []  # type: ignore[misc]
+        new = list(more(len(free)))  # type: ignore[misc]  # only called while asking
         asking = bool(new)
         queue[:0] = list(range(len(starts), len(starts) + len(new)))[::-1]
         starts.extend(new)
@@ -391,7 +391,7 @@ def run_policy_episodes(
     threads = slots if asking else min(slots, max(1, len(starts)))
     with ThreadPoolExecutor(max_workers=threads) as pool:
         while queue or active or asking:
-            if free and not queue:
+            if asking and free and not queue:
                 take_more()
             while queue and free:
                 i = queue.pop()

@@ -335,7 +335,7 @@ class LocalProcessExecutor(Executor):
                     _, kind, job_id, data = msg
                     if kind == "started":  # the time limit counts from here, not from spawn
                         worker.started_at = time.monotonic()
-                    lockstep = worker.fits is not None and isinstance(worker.job, EpisodeBatchJob)
+                    lockstep = worker.fits is not None  # set for lockstep batches only
                     if kind == "finished" and lockstep and job_id == worker.job.job_id:
                         continue  # a lockstep batch: each of its episodes said "finished"
                     emit(kind, job_id, {**data, "worker_name": worker.name})
@@ -370,8 +370,8 @@ class LocalProcessExecutor(Executor):
     def _end_lockstep(self, worker: _Worker, result: JobResult, emit: EventCallback) -> None:
         """The batch's own result: every episode the worker did not report one by one (none,
         unless the batch failed as a whole) gets its result from it."""
+        value = result.value if result.ok and isinstance(result.value, dict) else {}
         for job_id, state in list(worker.group.items()):
-            value = result.value if result.ok and isinstance(result.value, dict) else {}
             episode = value.get(job_id) or JobResult(
                 job_id,
                 "failed",
