@@ -62,7 +62,7 @@ class Recorder:
     # ---- stage spans ---------------------------------------------------------------------
 
     def wrap(self, module, name: str, label=None) -> None:
-        """Record each call of ``module.name``; ``label(args)``: the stage name, None = skip."""
+        """Record each call of ``module.name``; ``label(args, kwargs)``: its stage, None = skip."""
         fn = getattr(module, name)
 
         @functools.wraps(fn)
@@ -72,7 +72,7 @@ class Recorder:
                 return fn(*args, **kwargs)
             finally:
                 end = time.time()
-                stage = label(args) if label else LABELS.get(name, name)
+                stage = label(args, kwargs) if label else LABELS.get(name, name)
                 if stage and (end - start >= 0.05 or name == "run_experiment"):
                     span = {
                         "stage": stage,
@@ -291,7 +291,11 @@ def main() -> None:
     # D_pre's demonstrations are one Workers.run call inside the pretraining stage
     from uqvla.controller.workers import Workers
 
-    rec.wrap(Workers, "run", label=lambda args: "D_pre demos" if args[2] == "D_pre demos" else None)
+    def d_pre(args: tuple, kwargs: dict) -> str | None:
+        desc = kwargs.get("desc", args[2] if len(args) > 2 else "")
+        return "D_pre demos" if desc == "D_pre demos" else None
+
+    rec.wrap(Workers, "run", label=d_pre)
     rec.start_sampling()
     sys.argv = [str(BENCH / "study.py"), *study_args]
     try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import time
 
+from uqvla.controller.pool import RenderJob
 from uqvla_sim.executor import LocalProcessExecutor
 from uqvla_sim.jobs import EpisodeJob, JobResult
 
@@ -31,6 +32,15 @@ def episode_via_cache(job, ctx, emit, attempt):  # top level: picklable for spaw
     ctx._make_env = _make_stand_in
     ctx.env(job)
     time.sleep(0.03)  # the episode
+    return JobResult(job.job_id, "ok", value={"built": ctx.last_build_s > 0, "pid": os.getpid()})
+
+
+def render_via_cache(job, ctx, emit, attempt):  # the controller's render job, stand-in env
+    if emit is not None:
+        emit("started", job.job_id, {"pid": os.getpid(), "attempt": attempt})
+    ctx._make_env = _make_stand_in
+    ctx.env(job)
+    time.sleep(0.03)  # the render
     return JobResult(job.job_id, "ok", value={"built": ctx.last_build_s > 0, "pid": os.getpid()})
 
 
@@ -66,3 +76,26 @@ def test_workers_split_the_tasks_and_later_evaluations_build_no_env() -> None:
         for task in TASKS
     }
     assert sum(len(p) == 1 for p in workers_per_task.values()) >= 8, workers_per_task
+
+
+def test_pool_renders_go_to_the_worker_with_the_tasks_rendering_env(tmp_path) -> None:
+    """The controller's pool renders (``RenderJob``, not an episode) get the same affinity:
+    handed to whichever worker was free, both workers built a rendering env of every task."""
+    tasks = TASKS[:3]
+    renders = [
+        RenderJob(f"render-{task}-{i}", f"{task}-{i}", task, i, str(tmp_path), camera_size=64)
+        for task in tasks  # task-major, as the controller orders the pool
+        for i in range(8)
+    ]
+    with LocalProcessExecutor(2, job_fn=render_via_cache) as ex:
+        warm = [
+            EpisodeJob(f"warm-{i}", "evaluate", "tabletop/warm", i, "grpc://unused:1")
+            for i in (0, 1)
+        ]
+        assert len({r.value["pid"] for r in ex.run(warm).values()}) == 2
+        results = {k: r for k, r in ex.run(renders).items() if k.startswith("render-")}
+    assert len(results) == len(renders) and all(r.ok for r in results.values())
+    built = sum(r.value["built"] for r in results.values())
+    # Split by task, each task's rendering env is built once, and a worker that runs out of
+    # its own tasks may build one more of the other's: <= 4. Alternating workers: 6.
+    assert built <= 4, built

@@ -412,6 +412,15 @@ class LocalProcessExecutor(Executor):
             self._store(dead_worker_result(job, state.deaths), emit)
 
 
+_ENV_FIELDS = ("task_id", "camera_size", "env_kwargs")
+
+
 def _env_key(job: object) -> tuple | None:
-    """The cache key of the env an episode job steps; None for other jobs (batches, calls)."""
-    return WorkerContext.env_key(job) if isinstance(job, EpisodeJob) else None
+    """The cache key of the env a job steps or renders: episodes, and any other job naming a
+    task, camera size and env kwargs (the controller's pool renders, which fetch their env
+    through ``WorkerContext.env`` too); None for the rest (batches, calls). Without a key,
+    the pool's 24 renders in ``bench/study.py`` went to whichever worker was free, so both
+    workers built a rendering env of every task."""
+    if isinstance(job, EpisodeJob) or all(hasattr(job, f) for f in _ENV_FIELDS):
+        return WorkerContext.env_key(job)
+    return None
