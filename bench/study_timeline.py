@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib
 import json
 import os
 import sys
@@ -249,6 +250,8 @@ def plot(rec: Recorder, path: Path, cores: int) -> None:
         handles = [plt.Rectangle((0, 0), 1, 1, color=colours[s]) for s in stages]
         top.legend(handles, stages, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         samples = [s for s in rec.samples if s["t"] > run["start"] and s["start"] < run["end"]]
+        if not samples:  # a run shorter than one sample: stages only
+            continue
         left = [s["start"] - t0 for s in samples]
         width = [s["t"] - s["start"] for s in samples]
         base = [0.0] * len(samples)
@@ -256,7 +259,7 @@ def plot(rec: Recorder, path: Path, cores: int) -> None:
             height = [s["roles"].get(role, 0.0) for s in samples]
             bottom.bar(left, height, width, base, align="edge", color=colour, lw=0, label=role)
             base = [b + h for b, h in zip(base, height, strict=True)]
-        edges = [*left, left[-1] + width[-1]] if samples else []
+        edges = [*left, left[-1] + width[-1]]
         busy = [s["busy"] for s in samples]
         bottom.stairs(busy, edges, color="k", lw=0.8, label="machine busy")
         bottom.axhline(cores, color="grey", lw=0.5)
@@ -279,8 +282,6 @@ def main() -> None:
     args = p.parse_args()
     study_args = args.study_args[1:] if args.study_args[:1] == ["--"] else args.study_args
     sys.path.insert(0, str(BENCH))
-    import importlib
-
     import study  # bench/study.py: sets MUJOCO_GL before anything imports MuJoCo
 
     rec = Recorder()

@@ -98,10 +98,9 @@ class _Worker:
     group: dict[str, _JobState] = field(default_factory=dict)
     fits: Callable[[_JobState], bool] | None = None  # which rollouts that batch may take
     dead: bool = False
-    # env keys of the episodes it ran last, most recent last, each with the most instances of
-    # that env its lockstep slots stepped at once: the executor's guess at what its env cache
-    # holds (it does not see the envs of pool renders; a wrong guess costs one env build,
-    # never a different result)
+    # env keys of the episodes (and pool renders) it ran last, most recent last, each with the
+    # most instances of that env its lockstep slots stepped at once: the executor's guess at
+    # what its env cache holds (a wrong guess costs one env build, never a different result)
     recent: OrderedDict[tuple, int] = field(default_factory=OrderedDict)
 
 
