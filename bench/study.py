@@ -99,6 +99,7 @@ def settings(base: dict, new: bool, k: int) -> dict:
             "overlap_arms": True,
             "demos_per_append": 8,
             "overlap_pool_scores": True,
+            "overlap_pool_renders": True,
         }
         service |= {"torch_threads": 1}
     else:
@@ -108,6 +109,7 @@ def settings(base: dict, new: bool, k: int) -> dict:
             "overlap_arms": False,
             "demos_per_append": 1,
             "overlap_pool_scores": False,
+            "overlap_pool_renders": False,
         }
         service.pop("torch_threads", None)
     return data

@@ -44,6 +44,7 @@ def test_a_folder_written_with_them_resumes(tmp_path) -> None:
     ("section", "key", "value"),
     [
         ("executor", "overlap_pool_scores", False),  # a later field away from its default
+        ("executor", "overlap_pool_renders", False),
         ("service", "torch_threads", 1),
         ("training", "finetune_steps", 801),  # any other field
         ("executor", "workers", 3),

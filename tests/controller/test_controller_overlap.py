@@ -1,23 +1,27 @@
-"""Parallel members, overlapped arm chains and pool scores taken during the evaluation
-rollouts reach exactly the serial study's results.
+"""Parallel members, overlapped arm chains, the pool rendered while Pi_0 trains and pool
+scores taken during the evaluation rollouts reach exactly the serial study's results.
 
 Two real runs of a smoke-sized study (embedded service, local workers, robosuite, LeRobot
-datasets): the serial settings (each pool scored after its rollouts), then members as parallel
-jobs with the arms as concurrent chains and each pool scored while its rollouts run. Their
-manifests must agree on everything but timings and random ids.
+datasets): the serial settings (the pool rendered after pretraining, each pool scored after its
+rollouts), then members as parallel jobs with the arms as concurrent chains, the pool rendered
+beside pretraining and each pool scored while its rollouts run. Their manifests must agree on
+everything but timings and random ids.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import pytest
 import yaml
 
-from uqvla.controller import run_experiment
+from uqvla.controller import rounds, run_experiment
 from uqvla.controller.atomic import read_json
 from uqvla.controller.config import ExperimentConfig
+from uqvla.controller.pool import missing_renders, pool_candidates
+from uqvla.controller.stages import num_init_states
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 # Wall-clock figures, and ids the service draws at random (uuid4) in every run.
@@ -83,20 +87,46 @@ def _manifests(root: Path, cfg: ExperimentConfig) -> dict:
     }
 
 
+def _pretrain_once_rendered(cfg: ExperimentConfig, pool_dir: Path, seen: list[bool]):
+    """`rounds.pretrain`, started only once the whole pool is rendered (or after 120 s): with
+    the renders beside the members it starts within seconds; with the renders after
+    pretraining, none exists yet, so ``seen`` records False."""
+    cands = pool_candidates(list(cfg.target_tasks), cfg.init_ranges(num_init_states(cfg))["pool"])
+    real = rounds.pretrain
+
+    def pretrain(*args, **kwargs):
+        deadline = time.monotonic() + 120.0
+        while missing_renders(cands, pool_dir) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        seen.append(not missing_renders(cands, pool_dir))
+        return real(*args, **kwargs)
+
+    return pretrain
+
+
 @pytest.mark.slow
 @pytest.mark.sim
 @pytest.mark.timeout(1800)  # two whole runs; minutes each on a loaded 2-core machine
-def test_overlapped_parallel_run_equals_the_serial_run(tmp_path: Path) -> None:
+def test_overlapped_parallel_run_equals_the_serial_run(tmp_path: Path, monkeypatch) -> None:
     serial = _config(
-        tmp_path, parallel_members=False, overlap_arms=False, overlap_pool_scores=False
+        tmp_path,
+        parallel_members=False,
+        overlap_arms=False,
+        overlap_pool_scores=False,
+        overlap_pool_renders=False,
     )
     overlapped = _config(tmp_path, parallel_members=True, overlap_arms=True)
     assert overlapped.executor.overlap_pool_scores  # the default: pool scored during rollouts
-    runs = {}
+    assert overlapped.executor.overlap_pool_renders  # the default: pool rendered beside Pi_0
+    runs, rendered_first = {}, []
     for name, cfg in (("serial", serial), ("overlapped", overlapped)):
         root = tmp_path / name
+        if name == "overlapped":
+            pretrain = _pretrain_once_rendered(cfg, root / "pool", rendered_first)
+            monkeypatch.setattr(rounds, "pretrain", pretrain)
         run_experiment(cfg, root)
         runs[name] = (root, _manifests(root, cfg))
+    assert rendered_first == [True]  # one Pi_0, whose members waited for the whole pool
     (sr, sm), (orr, om) = runs["serial"], runs["overlapped"]
     assert sm.keys() == om.keys()
     for key in sm:

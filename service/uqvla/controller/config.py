@@ -272,6 +272,11 @@ class ExecutorConfig(_Frozen):
         description="score an evaluated version's pool while its evaluation rollouts run, "
         "not after them; the scores are the same",
     )
+    overlap_pool_renders: bool = Field(
+        True,
+        description="render the candidate pool while Pi_0's members train, not after them "
+        "(the renders need no ensemble); the renders are the same",
+    )
     training_workers: int | None = Field(
         None, ge=1, description="local: processes for member-training jobs; None = M"
     )
@@ -495,6 +500,7 @@ _ADDED_LATER = {
     ("policy", "kind"): "default",
     ("policy", "checkpoint"): None,
     ("service", "device"): "cpu",
+    ("executor", "overlap_pool_renders"): True,
 }
 # Added later too, but written into config.json for a while: a folder may hold them or not, and
 # either resumes (config_matches). A folder without them ran with these defaults, so only these

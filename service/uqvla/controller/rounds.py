@@ -155,23 +155,31 @@ def pretrain_stage(
     state_path = base / f"{tag}.json"
     state = read_json(state_path, {})
     if "training" not in state:
-        state["training"] = pretrain(
-            cfg,
-            {"root": str(d_pre), "keys": demo_ids, "column": "demo_id"},
-            ens_dir,
-            tag,
-            seed,
-            members,
-            run=ctx.workers.run_training,
-        )
+        # The pool's renders need no ensemble: with overlap_pool_renders the sim workers render
+        # it while the members train (on the training processes or in this one).
+        ahead = cfg.executor.overlap_pool_renders
+        with ThreadPoolExecutor(1, thread_name_prefix="pool-renders") as renders:
+            rendered = renders.submit(render_pool, ctx, candidates(ctx)) if ahead else None
+            state["training"] = pretrain(
+                cfg,
+                {"root": str(d_pre), "keys": demo_ids, "column": "demo_id"},
+                ens_dir,
+                tag,
+                seed,
+                members,
+                run=ctx.workers.run_training,
+            )
+            if rendered is not None:
+                rendered.result()  # a failed render raises here (a failed pretraining first)
         state["demo_ids"] = demo_ids
         write_json(state_path, state)
     pre = Pretrained(ens_dir, tag, d_pre, state["demo_ids"], state_path, state.get("round0"))
     if pre.round0 is None:
         cands = candidates(ctx)
-        # The pool first: its renders build rendering envs, which the evaluation's envs then
-        # replace in the workers' caches. Rendered after the evaluation, they evicted envs
-        # that the next rounds' rollouts and demonstrations rebuilt (7 of 60 rollouts in
+        # The pool first (unless rendered while the members trained, when nothing is left to
+        # render): its renders build rendering envs, which the evaluation's envs then replace
+        # in the workers' caches. Rendered after the evaluation, they evicted envs that the
+        # next rounds' rollouts and demonstrations rebuilt (7 of 60 rollouts in
         # bench/study.py's K = 4 run). Nothing here depends on the order.
         render_pool(ctx, cands)
         if defer_round0:
