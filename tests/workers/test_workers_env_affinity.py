@@ -27,20 +27,11 @@ def _make_stand_in(task_id: str, **_) -> _StandInEnv:
     return _StandInEnv()
 
 
-def episode_via_cache(job, ctx, emit, attempt):  # top level: picklable for spawn
+def via_cache(job, ctx, emit, attempt):  # an episode or a pool render; top level: picklable
     emit("started", job.job_id, {"pid": os.getpid(), "attempt": attempt})
     ctx._make_env = _make_stand_in
     ctx.env(job)
-    time.sleep(0.03)  # the episode
-    return JobResult(job.job_id, "ok", value={"built": ctx.last_build_s > 0, "pid": os.getpid()})
-
-
-def render_via_cache(job, ctx, emit, attempt):  # the controller's render job, stand-in env
-    if emit is not None:
-        emit("started", job.job_id, {"pid": os.getpid(), "attempt": attempt})
-    ctx._make_env = _make_stand_in
-    ctx.env(job)
-    time.sleep(0.03)  # the render
+    time.sleep(0.03)  # the episode or render
     return JobResult(job.job_id, "ok", value={"built": ctx.last_build_s > 0, "pid": os.getpid()})
 
 
@@ -54,7 +45,7 @@ def _evaluation(tag: str) -> list[EpisodeJob]:
 
 
 def test_workers_split_the_tasks_and_later_evaluations_build_no_env() -> None:
-    with LocalProcessExecutor(2, job_fn=episode_via_cache) as ex:
+    with LocalProcessExecutor(2, job_fn=via_cache) as ex:
         # both workers up first (one warm-up job each), or on a loaded machine the first
         # worker alone could run the whole first evaluation while the second still imports
         warm = [
@@ -87,7 +78,7 @@ def test_pool_renders_go_to_the_worker_with_the_tasks_rendering_env(tmp_path) ->
         for task in tasks  # task-major, as the controller orders the pool
         for i in range(8)
     ]
-    with LocalProcessExecutor(2, job_fn=render_via_cache) as ex:
+    with LocalProcessExecutor(2, job_fn=via_cache) as ex:
         warm = [
             EpisodeJob(f"warm-{i}", "evaluate", "tabletop/warm", i, "grpc://unused:1")
             for i in (0, 1)

@@ -157,9 +157,12 @@ def pretrain_stage(
     if "training" not in state:
         # The pool's renders need no ensemble: with overlap_pool_renders the sim workers render
         # it while the members train (on the training processes or in this one).
-        ahead = cfg.executor.overlap_pool_renders
         with ThreadPoolExecutor(1, thread_name_prefix="pool-renders") as renders:
-            rendered = renders.submit(render_pool, ctx, candidates(ctx)) if ahead else None
+            rendered = (
+                renders.submit(render_pool, ctx, candidates(ctx))
+                if cfg.executor.overlap_pool_renders
+                else None
+            )
             state["training"] = pretrain(
                 cfg,
                 {"root": str(d_pre), "keys": demo_ids, "column": "demo_id"},
