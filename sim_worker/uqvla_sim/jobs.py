@@ -35,6 +35,21 @@ EventSink = Callable[[str, str, dict], None]  # (kind, job_id, data)
 # A cached robosuite env with its offscreen renderer holds ~0.5 GB; a worker that has seen
 # every task of a suite would otherwise keep them all (12 envs measured at 5.8 GB per worker).
 MAX_CACHED_ENVS = 6
+# Envs built without a GL context (low-dim policies never render) hold ~68 MB each (9 tabletop
+# envs: +730 MB RSS), so they get their own, larger budget: with K lockstep slots a worker
+# steps up to K instances of one task, and under the rendering envs' budget the bench's K = 4
+# rollouts rebuilt an env for 13 of their 48 episodes after round 0.
+MAX_CACHED_LOWDIM_ENVS = 24
+
+
+def env_renders(key: tuple) -> bool:
+    """Whether the env of a cache key (`WorkerContext.env_key`) has a GL context."""
+    return bool(key[3])
+
+
+def cache_limit(key: tuple, max_envs: int, max_lowdim_envs: int) -> int:
+    """How many envs of `key`'s kind (rendering or not) a worker's cache keeps."""
+    return max_envs if env_renders(key) else max_lowdim_envs
 
 
 class SharedQueue(Protocol):
@@ -187,12 +202,18 @@ class WorkerContext:
     """Per-worker caches: environments by task and camera size, clients by address."""
 
     def __init__(
-        self, make_env: Callable[..., Any] | None = None, max_envs: int = MAX_CACHED_ENVS
+        self,
+        make_env: Callable[..., Any] | None = None,
+        max_envs: int = MAX_CACHED_ENVS,
+        max_lowdim_envs: int = MAX_CACHED_LOWDIM_ENVS,
     ) -> None:
         if max_envs < 1:
             raise ValueError("max_envs: must be >= 1")
+        if max_lowdim_envs < 1:
+            raise ValueError("max_lowdim_envs: must be >= 1")
         self._make_env = make_env  # None: uqvla_sim.envs.make_env (imported lazily)
-        self.max_envs = max_envs
+        self.max_envs = max_envs  # envs with a GL context
+        self.max_lowdim_envs = max_lowdim_envs  # envs without one
         self._envs: OrderedDict[tuple, Any] = OrderedDict()  # least recently used first
         self._clients: dict[tuple, Any] = {}
         # Seconds the last ``env`` call spent building (0.0: served from the cache); episodes
@@ -226,7 +247,7 @@ class WorkerContext:
         free: instances are not tied to slot numbers, which rebuilt an env whenever a task
         came back on another slot. Envs in ``keep`` are never evicted, even when they are the
         least recently *fetched* (an env fetched at a long episode's start stays in use until
-        it ends); the cache then holds more than ``max_envs`` for a while.
+        it ends); the cache then holds more than its budget for a while.
         """
         instance = 0
         while self.env_key(job, instance) in keep:
@@ -236,9 +257,16 @@ class WorkerContext:
         if key in self._envs:
             self._envs.move_to_end(key)
             return self._envs[key]
-        evictable = [k for k in self._envs if k not in keep]  # least recently fetched first
-        while len(self._envs) >= self.max_envs and evictable:
-            self._envs.pop(evictable.pop(0)).close()
+        # Each kind (with or without a GL context) within its own budget, least recently
+        # fetched first.
+        kind = env_renders(key)
+        same_kind = [k for k in self._envs if env_renders(k) == kind]
+        evictable = [k for k in same_kind if k not in keep]
+        limit = cache_limit(key, self.max_envs, self.max_lowdim_envs)
+        while len(same_kind) >= limit and evictable:
+            evicted = evictable.pop(0)
+            same_kind.remove(evicted)
+            self._envs.pop(evicted).close()
         make_env = self._make_env
         if make_env is None:
             from uqvla_sim.envs import make_env  # robosuite is imported only in workers
@@ -334,7 +362,9 @@ def run_job(
 def _run_batch(
     batch: EpisodeBatchJob, ctx: WorkerContext, emit: EventSink, attempt: int
 ) -> dict[str, JobResult]:
-    ctx.max_envs = max(ctx.max_envs, batch.slots)  # every slot's env must stay open
+    # every slot's env must stay open
+    ctx.max_envs = max(ctx.max_envs, batch.slots)
+    ctx.max_lowdim_envs = max(ctx.max_lowdim_envs, batch.slots)
     client = ctx.client(batch.episodes[0])
     episodes = [(job, attempt) for job in batch.episodes]  # grows with the shared queue's
     started: dict[int, float] = {}

@@ -176,6 +176,43 @@ def test_the_env_cache_never_closes_an_env_another_slot_is_stepping() -> None:
     assert not (c.closed or d.closed or e.closed)
 
 
+def _lowdim_job(task_id: str) -> EpisodeJob:
+    """A rollout of a policy without cameras: its env is built without a GL context."""
+    return EpisodeJob(
+        job_id=task_id,
+        mode="evaluate",
+        task_id=task_id,
+        init_state_id=0,
+        service="grpc://x:1",
+        runner=RunnerConfig(render=False),
+    )
+
+
+def test_envs_with_and_without_a_gl_context_are_cached_within_budgets_of_their_own() -> None:
+    # Rendering envs (~0.5 GB) and low-dim ones (~68 MB) shared one budget of 6, so a worker's
+    # K = 4 lockstep slots over 3 tasks kept rebuilding low-dim envs: 13 of the bench's 48
+    # rollouts after round 0 built one.
+    envs: dict[str, _CountingEnv] = {}
+
+    def make(task_id: str, **_):
+        envs[task_id] = _CountingEnv(task_id)
+        return envs[task_id]
+
+    ctx = WorkerContext(make_env=make, max_envs=2, max_lowdim_envs=3)
+    for task in ("r1", "r2"):
+        ctx.env(_job(task))
+    for task in ("x", "y", "z"):
+        ctx.env(_lowdim_job(task))
+    assert not any(e.closed for e in envs.values())  # 5 envs: two budgets, both full
+    ctx.env(_job("r3"))  # a third rendering env evicts the oldest rendering env only
+    assert [t for t, e in envs.items() if e.closed] == ["r1"]
+    ctx.env(_lowdim_job("w"))  # a fourth low-dim env evicts the oldest low-dim env only
+    assert [t for t, e in envs.items() if e.closed] == ["r1", "x"]
+    assert ctx.env(_lowdim_job("y")) is envs["y"] and ctx.last_build_s == 0.0
+    with pytest.raises(ValueError, match="max_lowdim_envs"):
+        WorkerContext(max_lowdim_envs=0)
+
+
 def test_a_task_back_on_another_slot_reuses_a_free_instance_of_its_env() -> None:
     # Instances were keyed by slot number: a task whose next episode landed on another slot
     # built a new env (1.5 CPU s for a tabletop scene) while its own sat idle in the cache.

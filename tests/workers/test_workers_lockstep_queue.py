@@ -17,6 +17,7 @@ from workers_support import grpc_url, service
 
 from uqvla_sim.executor import LocalProcessExecutor
 from uqvla_sim.jobs import EpisodeBatchJob, EpisodeJob, WorkerContext, run_job
+from uqvla_sim.runner import RunnerConfig
 
 _ = service
 
@@ -140,6 +141,35 @@ def test_a_lockstep_batch_spreads_its_slots_over_tasks_and_reuses_free_instances
         # b0 ended: its slot takes b again (its instance is free), not the head of the queue
         del first.group["b0"]
         assert executor._pick(first, first.fits).job.job_id == "b1"
+    finally:
+        executor._workers = []
+        executor.close()
+
+
+def test_the_executor_forgets_envs_as_the_workers_cache_evicts_them_by_kind() -> None:
+    # The executor's guess at a worker's env cache (``recent``) follows the cache's two
+    # budgets: low-dim envs beyond the rendering envs' budget (6) are still cached.
+    from uqvla_sim.executor.local import _Worker
+    from uqvla_sim.jobs import MAX_CACHED_ENVS, MAX_CACHED_LOWDIM_ENVS
+
+    def job(name: str, render: bool) -> EpisodeJob:
+        runner = RunnerConfig(render=render)
+        return EpisodeJob(
+            name, "evaluate", f"tabletop/{name}", 0, service="grpc://x:1", runner=runner
+        )
+
+    lowdim = [job(f"l{i}", False) for i in range(MAX_CACHED_ENVS + 2)]
+    rendering = [job(f"r{i}", True) for i in range(MAX_CACHED_ENVS + 1)]
+    executor = LocalProcessExecutor(1)
+    try:
+        worker = _Worker("w1", None, None)  # type: ignore[arg-type]
+        executor._workers = [worker]
+        for j in lowdim + rendering:
+            executor.submit(j)
+            executor._take(worker, len(executor._queue) - 1)
+        tasks = [key[0].removeprefix("tabletop/") for key in worker.recent]
+        assert tasks == [j.job_id for j in lowdim] + [j.job_id for j in rendering[1:]]
+        assert len(lowdim) < MAX_CACHED_LOWDIM_ENVS
     finally:
         executor._workers = []
         executor.close()

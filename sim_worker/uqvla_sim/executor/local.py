@@ -33,10 +33,13 @@ from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
 from uqvla_sim.heap import freeze_new_imports
 from uqvla_sim.jobs import (
     MAX_CACHED_ENVS,
+    MAX_CACHED_LOWDIM_ENVS,
     EpisodeBatchJob,
     EpisodeJob,
     JobResult,
     WorkerContext,
+    cache_limit,
+    env_renders,
     run_job,
 )
 
@@ -267,9 +270,18 @@ class LocalProcessExecutor(Executor):
         if key is not None:
             worker.recent[key] = max(worker.recent.get(key, 0), self._busy(worker)[key] + 1)
             worker.recent.move_to_end(key)
-            while sum(worker.recent.values()) > max(MAX_CACHED_ENVS, len(worker.group) + 1):
-                worker.recent.popitem(last=False)
+            self._forget_evicted(worker, key)
         return state
+
+    @staticmethod
+    def _forget_evicted(worker: _Worker, key: tuple) -> None:
+        """Drop from ``worker.recent`` what its env cache has evicted by now: the least recent
+        envs of ``key``'s kind beyond that kind's budget (``WorkerContext.env``)."""
+        limit = cache_limit(key, MAX_CACHED_ENVS, MAX_CACHED_LOWDIM_ENVS)
+        limit = max(limit, len(worker.group) + 1)
+        same_kind = [k for k in worker.recent if env_renders(k) == env_renders(key)]
+        while sum(worker.recent[k] for k in same_kind) > limit:
+            del worker.recent[same_kind.pop(0)]
 
     def _assign(self, emit: EventCallback) -> None:
         for worker in self._workers:
