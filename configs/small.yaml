@@ -72,6 +72,8 @@ training: {pretrain_steps: 8000, finetune_steps: 800, batch_size: 64, warmup_ste
 evaluation: {rollouts_per_task: 4, execute_steps: 8}
 failure: {calibration_successes: 3, calibration_max_rollouts: 12, test_rollouts_per_task: 4}
 service: {address: embedded, num_samples: 5, num_steps: 10}
-# envs_per_worker stays 1: with 10 tasks, K lockstep slots per worker need 10 x K cached envs, and
-# the cache (6) rebuilds an env for most episodes; overlapped arms keep both cores busy instead.
+# envs_per_worker stays 1: with 10 tasks, K lockstep slots per worker need 10 x K cached envs.
+# When this was sized the cache held 6 envs of any kind and rebuilt one for most episodes; its
+# low-dim budget (24) now holds K = 2, but the study was measured with K = 1, and overlapped
+# arms keep both cores busy.
 executor: {kind: local, workers: 2, camera_size: 64, overlap_arms: true}
