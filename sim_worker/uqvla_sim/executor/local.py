@@ -9,8 +9,8 @@ worker process. Results are stored by job id, first one wins, so nothing is coun
 Episodes go to the worker most likely to have their environment cached (``_pick``): building a
 tabletop scene costs ~1.1 CPU s with a GL context (~0.2 s without), and a study with more
 tasks than a worker cached (10 against 6, before envs without a GL context got a budget of
-their own) rebuilt one for every second rollout when jobs went to whichever worker was free. Which worker runs an episode never changes its numbers (its
-seeds are its own).
+their own) rebuilt one for every second rollout when jobs went to whichever worker was free.
+Which worker runs an episode never changes its numbers (its seeds are its own).
 
 Rollouts submitted with ``submit_lockstep`` share one queue: a worker steps up to K of them in
 lockstep (one batched act call per step) and, whenever a slot frees, asks the parent for the
