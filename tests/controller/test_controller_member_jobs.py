@@ -6,6 +6,7 @@ safetensors files; a tiny low-dim policy keeps each member to a second or two of
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,13 +17,13 @@ from safetensors.torch import load_file
 from uqvla.controller.config import ExperimentConfig
 from uqvla.controller.datasets import ordered_table
 from uqvla.controller.training import finetune, policy_config, pretrain, train_config
-from uqvla.controller.workers import Workers
+from uqvla.controller.workers import TRAINING_PRELOAD, Workers
 from uqvla.ensemble import load_ensemble
 from uqvla.testing import faults
 from uqvla.training import train_ensemble
 from uqvla_client.types import Observation
 from uqvla_sim.dataset import Demonstration, DemonstrationWriter
-from uqvla_sim.executor import LocalProcessExecutor
+from uqvla_sim.executor import LocalProcessExecutor, fork_server
 
 CONFIG = {
     "name": "members",
@@ -63,6 +64,11 @@ def data(tmp_path_factory) -> dict:
     }
 
 
+def _parent_pid(pid: int) -> int:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(next(line for line in status.splitlines() if line.startswith("PPid:")).split()[1])
+
+
 def _tensors(ensemble_dir: Path) -> list[bytes]:
     return [
         (ensemble_dir / f"member_{i}" / "model.safetensors").read_bytes()
@@ -72,7 +78,7 @@ def _tensors(ensemble_dir: Path) -> list[bytes]:
 
 def test_parallel_member_jobs_write_the_bytes_of_serial_training(tmp_path: Path, data) -> None:
     serial, parallel = _config(parallel_members=False), _config(parallel_members=True)
-    workers = Workers(parallel.executor, training_workers=2)
+    workers = Workers(parallel.executor, training_workers=2, parallel_training=True)
     try:
         outs = {}
         for name, cfg, run in (("serial", serial, None), ("parallel", parallel, workers)):
@@ -84,6 +90,7 @@ def test_parallel_member_jobs_write_the_bytes_of_serial_training(tmp_path: Path,
             outs[name] = (pre_dir, ft_dir, info, ft)
             assert not (tmp_path / name / ".pre.staging").exists()
         member_processes = workers._training_executor.worker_pids()
+        parents = {_parent_pid(pid) for pid in member_processes.values()}
     finally:
         workers.close()
     (sp, sf, si, sft), (pp, pf, pi, pft) = outs["serial"], outs["parallel"]
@@ -91,6 +98,7 @@ def test_parallel_member_jobs_write_the_bytes_of_serial_training(tmp_path: Path,
     assert (sf / "ensemble.json").read_text() == (pf / "ensemble.json").read_text()
     assert si["final_loss"] == pi["final_loss"] and sft["final_loss"] == pft["final_loss"]
     assert len(member_processes) == 2  # one process per member
+    assert len(parents) == 1 and os.getpid() not in parents  # both forked by the fork server
 
     # ... and both equal today's in-process train_ensemble on the same tables and seeds
     pc = policy_config(serial)
@@ -108,15 +116,20 @@ def test_parallel_member_jobs_write_the_bytes_of_serial_training(tmp_path: Path,
             assert torch.equal(saved[key], value.detach().cpu()), key
 
 
-def test_a_member_process_killed_mid_job_is_retried_once(tmp_path: Path, data, monkeypatch) -> None:
+@pytest.mark.parametrize("start_method", ["spawn", fork_server.METHOD])
+def test_a_member_process_killed_mid_job_is_retried_once(
+    tmp_path: Path, data, monkeypatch, start_method: str
+) -> None:
     cfg = _config(parallel_members=True)
     reference = tmp_path / "reference"
     pretrain(_config(parallel_members=False), data["pre"], reference, "pre-kill", 0, 2)
+    if start_method == fork_server.METHOD:  # running before the hook is set: only the parent has it
+        fork_server.start(TRAINING_PRELOAD)
     # member 1 dies (os._exit, like a SIGKILL) after training, before publishing, on its first try
     for name, value in faults.kill_env("train-member:pre-kill:1").items():
         monkeypatch.setenv(name, value)
     events: list[tuple[str, str]] = []
-    with LocalProcessExecutor(2, max_retries=1) as ex:
+    with LocalProcessExecutor(2, max_retries=1, start_method=start_method) as ex:
 
         def run(jobs, desc):
             return ex.run(jobs, on_event=lambda kind, job_id, _: events.append((kind, job_id)))

@@ -27,7 +27,7 @@ from uqvla.controller.rounds import manifest_path, run_arms, run_name
 from uqvla.controller.service_link import ServiceLink
 from uqvla.controller.smolvla_policy import check_policy_checkpoint
 from uqvla.controller.stages import Context, num_init_states, raise_failures, rollout_jobs
-from uqvla.controller.workers import Workers, stable_seed
+from uqvla.controller.workers import Workers, stable_seed, training_preload
 from uqvla_client.atomic import atomic_write_text
 
 log = logging.getLogger("uqvla.controller")
@@ -71,7 +71,12 @@ def run_experiment(
             root / "service.sqlite",
             dashboard_runs_dir=root / "runs" / run_name(config.arms[0], config.seeds[0]),
         ),
-        Workers(config.executor, training_workers=max(map(config.members_of, config.arms))),
+        Workers(
+            config.executor,
+            training_workers=max(map(config.members_of, config.arms)),
+            parallel_training=config.training.parallel_members,
+            training_preload=training_preload(config.policy.kind),
+        ),
         wait_for_operator=wait_for_operator,
         operator_poll_s=operator_poll_s,
         operator_timeout_s=operator_timeout_s,

@@ -17,6 +17,7 @@ from tqdm.auto import tqdm
 
 from uqvla.controller.config import ExecutorConfig
 from uqvla.controller.pool import RenderJob, controller_job
+from uqvla_sim.executor import fork_server
 from uqvla_sim.jobs import CallJob, EpisodeBatchJob, EpisodeJob, JobResult
 from uqvla_sim.runner import safe_id
 
@@ -27,10 +28,50 @@ def stable_seed(*parts: object) -> int:
     return int.from_bytes(digest[:4], "little")
 
 
+# What a local member-training process imports before its first step, ~6 s of CPU each on the
+# study machine: the fork server imports it once and the training processes fork from it.
+TRAINING_PRELOAD = (
+    "torch._dynamo",  # the optimizer's first zero_grad imports it (~1.3 s)
+    "pandas",
+    "uqvla.controller.member_training",
+    "uqvla.controller.training",
+    "uqvla.controller.datasets",
+    "uqvla.ensemble",
+    "uqvla.training",
+)
+
+SMOLVLA_PRELOAD = (  # imported inside the functions that train a SmolVLA member
+    "lerobot.datasets.lerobot_dataset",
+    "lerobot.policies.smolvla.modeling_smolvla",
+    "lerobot.processor",
+    "uqvla.policies.lerobot.member",
+    "uqvla.training.smolvla",
+)
+
+
+def training_preload(policy_kind: str) -> tuple[str, ...]:
+    """The fork server's imports for members of ``policy_kind`` (SmolVLA adds LeRobot's policy
+    and transformers, seconds more, which only its members need)."""
+    return TRAINING_PRELOAD + (SMOLVLA_PRELOAD if policy_kind == "smolvla" else ())
+
+
 class Workers:
-    def __init__(self, config: ExecutorConfig, training_workers: int = 2) -> None:
+    def __init__(
+        self,
+        config: ExecutorConfig,
+        training_workers: int = 2,
+        *,
+        parallel_training: bool = False,
+        training_preload: Sequence[str] = TRAINING_PRELOAD,
+    ) -> None:
+        """parallel_training: members will train as executor jobs; locally, the fork server
+        their processes fork from starts now, importing ``training_preload`` while the first
+        stages run."""
         self.config = config
         self.training_workers = config.training_workers or training_workers
+        self._training_start = "spawn"
+        if parallel_training and config.kind == "local" and fork_server.start(training_preload):
+            self._training_start = fork_server.METHOD
         self._executor = None
         self._render_executor = None
         self._training_executor = None
@@ -79,7 +120,9 @@ class Workers:
                 from uqvla_sim.executor import make_executor
 
                 if self.config.kind == "local":
-                    self._training_executor = make_executor("local", self.training_workers)
+                    self._training_executor = make_executor(
+                        "local", self.training_workers, start_method=self._training_start
+                    )
                 else:
                     self._training_executor = make_executor(
                         "ray", self.training_workers, address=self.config.ray_address

@@ -1,4 +1,9 @@
-"""Local worker processes (multiprocessing, spawn): the embedded default executor.
+"""Local worker processes (multiprocessing): the embedded default executor.
+
+Workers are spawned (a fresh interpreter each) unless ``start_method="forkserver"``: then they
+fork from the fork server with its preloaded modules (``fork_server``; the controller's
+member-training processes) and get the parent's environment as of their start, like a spawned
+worker.
 
 Each worker is a long-lived process (environments and connections are cached between jobs)
 talking to the parent over its own pipe. The parent waits on every pipe and every process
@@ -23,12 +28,14 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import time
 from collections import Counter, OrderedDict, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 
+from uqvla_sim.executor import fork_server
 from uqvla_sim.executor.base import EventCallback, Executor, dead_worker_result
 from uqvla_sim.heap import freeze_new_imports
 from uqvla_sim.jobs import (
@@ -65,7 +72,8 @@ class _ParentQueue:
         self._conn.send(("episode", result))
 
 
-def _worker_main(conn: Connection, job_fn: JobFn) -> None:
+def _worker_main(conn: Connection, job_fn: JobFn, env: dict[str, str] | None = None) -> None:
+    fork_server.apply_env(env)  # forked: the parent's environment, not the fork server's
     ctx = WorkerContext()
     ctx.queue = _ParentQueue(conn)
 
@@ -138,7 +146,10 @@ class LocalProcessExecutor(Executor):
         self._job_fn = job_fn
         # False: first come, first served (bench/env_affinity.py compares the two)
         self.env_affinity = env_affinity
+        if start_method == fork_server.METHOD and not fork_server.available():
+            start_method = "spawn"  # a platform without one (Windows)
         self._mp = mp.get_context(start_method)
+        self._pass_env = start_method == fork_server.METHOD
         self._workers: list[_Worker] = []
         self._queue: deque[_JobState] = deque()
         self._results: dict[str, JobResult] = {}
@@ -212,9 +223,10 @@ class LocalProcessExecutor(Executor):
         for _ in range(max(0, needed)):
             parent, child = self._mp.Pipe(duplex=True)
             self._started += 1
+            env = dict(os.environ) if self._pass_env else None
             process = self._mp.Process(
                 target=_worker_main,
-                args=(child, self._job_fn),
+                args=(child, self._job_fn, env),
                 name=f"uqvla-sim-worker-{self._started}",
                 daemon=True,
             )
