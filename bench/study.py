@@ -156,11 +156,26 @@ def speed_probe(steps: int = 40, repeats: int = 3) -> float:
 
 
 def _cpu_s() -> float:
-    """CPU seconds of this process (controller and embedded service) and of its children that
-    have exited: run_experiment joins its sim workers and training processes before it returns,
-    so the difference around one run is that run's whole CPU use."""
+    """CPU seconds of this process (controller and embedded service), of its children that
+    have exited, and of those still running with their own exited children: run_experiment
+    joins its sim workers and training processes before it returns, so the difference around
+    one run is that run's whole CPU use. The training processes are children of the fork
+    server, which outlives the run (one per interpreter), so their CPU is the server's
+    children's."""
     t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
+    return t.user + t.system + t.children_user + t.children_system + _live_children_cpu_s()
+
+
+def _live_children_cpu_s() -> float:
+    ticks, total = os.sysconf("SC_CLK_TCK"), 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):  # exited while we looked
+            continue
+        if int(fields[1]) == os.getpid():  # utime, stime, cutime, cstime
+            total += sum(int(f) for f in fields[11:15])
+    return total / ticks
 
 
 def table(serial: dict, new: dict) -> str:
