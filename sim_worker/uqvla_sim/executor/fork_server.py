@@ -12,9 +12,10 @@ process), started with this process's environment as it is then. A forked worker
 that environment, not the parent's at the worker's start as a spawned one does, so
 ``LocalProcessExecutor`` hands each forked worker the parent's environment and ``apply_env``
 installs it before the worker does anything (a hook named in an environment variable, the
-physics-step mode). Modules imported in the server have read their import-time settings
-already; the preload lists only modules whose behaviour the environment does not change after
-import (no MuJoCo, whose GL backend is fixed when it is imported).
+physics-step mode). Modules imported in the server read their import-time settings from the
+server's environment, the controller's as the experiment started (Hugging Face's libraries
+read ``HF_HUB_OFFLINE`` and their cache paths then); a setting changed later reaches only what
+reads it at run time. So the preloads leave out MuJoCo, whose GL backend is fixed at import.
 """
 
 from __future__ import annotations
