@@ -124,7 +124,7 @@ def test_a_member_process_killed_mid_job_is_retried_once(
     reference = tmp_path / "reference"
     pretrain(_config(parallel_members=False), data["pre"], reference, "pre-kill", 0, 2)
     if start_method == fork_server.METHOD:  # running before the hook is set: only the parent has it
-        fork_server.start(TRAINING_PRELOAD)
+        assert fork_server.start(TRAINING_PRELOAD)
     # member 1 dies (os._exit, like a SIGKILL) after training, before publishing, on its first try
     for name, value in faults.kill_env("train-member:pre-kill:1").items():
         monkeypatch.setenv(name, value)

@@ -51,7 +51,7 @@ def test_a_forked_worker_has_the_parents_environment_and_the_preloaded_modules(
     assert view["loaded"] == list(PRELOAD)  # imported by the server, before the job came
 
 
-def test_a_spawned_worker_is_this_processes_child_and_imports_for_itself(monkeypatch) -> None:
+def test_a_spawned_worker_is_this_process_child_and_imports_for_itself(monkeypatch) -> None:
     monkeypatch.setenv("UQVLA_TEST_ADDED", "spawned")
     view = _view("spawn", ["UQVLA_TEST_ADDED"])
     assert view["env"] == {"UQVLA_TEST_ADDED": "spawned"}

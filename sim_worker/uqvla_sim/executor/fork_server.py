@@ -11,8 +11,8 @@ The server is the interpreter's one ``forkserver`` (multiprocessing keeps a sing
 process), started with this process's environment as it is then. A forked worker would inherit
 that environment, not the parent's at the worker's start as a spawned one does, so
 ``LocalProcessExecutor`` hands each forked worker the parent's environment and ``apply_env``
-installs it before the worker does anything (a hook named in an environment variable, the
-physics-step mode). Modules imported in the server read their import-time settings from the
+installs it before the worker does anything (a fault-injection hook named in
+``UQVLA_CONTROLLER_HOOK`` after the server started, say). Modules imported in the server read their import-time settings from the
 server's environment, the controller's as the experiment started (Hugging Face's libraries
 read ``HF_HUB_OFFLINE`` and their cache paths then); a setting changed later reaches only what
 reads it at run time. So the preloads leave out MuJoCo, whose GL backend is fixed at import.
