@@ -34,6 +34,18 @@ DERIVED = (
 )
 
 
+RECENT_BUFFERS = (
+    "recent_qpos",
+    "recent_actions",
+    "recent_torques",
+    "recent_ee_forcetorques",
+    "recent_ee_pose",
+    "recent_ee_vel",
+    "recent_ee_vel_buffer",
+    "recent_ee_acc",
+)
+
+
 def _snapshot(sim_env) -> dict[str, np.ndarray]:
     env = sim_env.env if hasattr(sim_env, "env") else sim_env
     data = env.sim.data._data
@@ -57,7 +69,16 @@ def _snapshot(sim_env) -> dict[str, np.ndarray]:
             "torques",
         ):
             snap[f"robot{i}:controller.{attr}"] = np.array(getattr(controller, attr))
+        for attr in ("goal_pos", "goal_ori"):
+            snap[f"robot{i}:controller.{attr}"] = np.array(getattr(controller, attr))
         snap[f"robot{i}:torques"] = np.array(robot.torques)
+        for buffer in RECENT_BUFFERS:  # the policy step's bookkeeping
+            held = getattr(
+                robot, buffer
+            )  # a RingBuffer (buf, ptr) or a DeltaBuffer (last, current)
+            for part in ("buf", "ptr", "last", "current"):
+                if hasattr(held, part):
+                    snap[f"robot{i}:{buffer}.{part}"] = np.array(getattr(held, part))
         snap[f"robot{i}:gripper.current_action"] = np.array(robot.gripper.current_action)
     snap["proprio"] = sim_env.proprio_state()
     snap["features"] = sim_env.features()
@@ -103,6 +124,9 @@ def test_fast_control_step_equals_robosuite_step(task_id, steps):
         _, fast = _expert_run(env, 1, steps, fast=True, actions=actions)
         _assert_same(reference, fast)
         assert env.env._uqvla_osc, "the OSC substep must be taken for this env"
+        assert all(arm.fused for arm in env.env._uqvla_osc_arms), (
+            "the fused kernel must have matched numpy's path here (robosuite_osc_fused)"
+        )
         # Again after a reset, which loads a new controller: the cached indices follow it.
         _, again = _expert_run(env, 1, steps, fast=True, actions=actions)
         _assert_same(reference, again)
@@ -179,3 +203,28 @@ def test_an_unknown_physics_step_mode_is_named(monkeypatch):
         ValueError, match=r"UQVLA_PHYSICS_STEP='fastest': expected one of robosuite"
     ):
         physics_step_mode()
+
+
+def test_a_fused_kernel_that_differs_from_numpy_is_not_used(monkeypatch):
+    """The first substep of every arm runs numpy's path and the kernel side by side; one output
+    one ulp off and the arm keeps numpy's path, with robosuite's states all the same."""
+    from uqvla_sim.envs import robosuite_osc_fused, robosuite_osc_substep
+
+    kernel = robosuite_osc_fused.fused_substep()
+    assert kernel is not None
+
+    def one_ulp_off(*args):
+        out = list(kernel(*args))
+        out[11] = np.nextafter(out[11], np.inf)  # the robot's clipped torques
+        return tuple(out)
+
+    monkeypatch.setattr(robosuite_osc_substep, "fused_substep", lambda: one_ulp_off)
+    env = make_env("tabletop/lift_can", camera_size=64, render=False)
+    try:
+        actions, reference = _expert_run(env, 1, 30, fast=False)
+        _, fast = _expert_run(env, 1, 30, fast=True, actions=actions)
+        _assert_same(reference, fast)
+        arms = env.env._uqvla_osc_arms
+        assert env.env._uqvla_osc and arms and not any(arm.fused for arm in arms)
+    finally:
+        env.close()

@@ -32,14 +32,16 @@ import numpy as np
 from uqvla_sim.envs.robosuite_osc_substep import (
     arms_of,
     osc_plan,
+    osc_policy_step,
     osc_pre_action,
     supports_osc_substep,
 )
 
 # Which implementation `step_control` runs; all three give the same states bit for bit, so this
 # is a benchmark switch, not a setting of a study (it changes no number). `robosuite`: its own
-# `env.step`; `one-forward`: one `mj_forward` per substep; `osc` (the default): in-between
-# substeps through `robosuite_osc_substep` as well. Read once per env, in the env's process.
+# `env.step`; `one-forward`: one `mj_forward` per substep; `osc` (the default): the OSC arms'
+# substeps through `robosuite_osc_substep` as well (its compiled kernel, once checked against
+# numpy's path, for the policy step too). Read once per env, in the env's process.
 PHYSICS_STEP_ENV = "UQVLA_PHYSICS_STEP"
 PHYSICS_STEPS = ("robosuite", "one-forward", "osc")
 
@@ -112,7 +114,7 @@ def step_control(env: Any, action: np.ndarray) -> None:
             if plan is None:  # after the policy step, which set the controllers' goals
                 plan = osc_plan(env, osc_arms, action)
             osc_pre_action(env, osc_arms, plan)
-        else:
+        elif osc_arms is None or (plan := osc_policy_step(env, osc_arms, action)) is None:
             env._pre_action(action, policy_step)
         mujoco.mj_step2(model, data)
         env._update_observables()
