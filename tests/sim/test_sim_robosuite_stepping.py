@@ -208,7 +208,7 @@ def test_an_unknown_physics_step_mode_is_named(monkeypatch):
 def test_a_fused_kernel_that_differs_from_numpy_is_not_used(monkeypatch):
     """The first substep of every arm runs numpy's path and the kernel side by side; one output
     one ulp off and the arm keeps numpy's path, with robosuite's states all the same."""
-    from uqvla_sim.envs import robosuite_osc_fused, robosuite_osc_substep
+    from uqvla_sim.envs import robosuite_osc_fused
 
     kernel = robosuite_osc_fused.fused_substep()
     assert kernel is not None
@@ -218,7 +218,7 @@ def test_a_fused_kernel_that_differs_from_numpy_is_not_used(monkeypatch):
         out[11] = np.nextafter(out[11], np.inf)  # the robot's clipped torques
         return tuple(out)
 
-    monkeypatch.setattr(robosuite_osc_substep, "fused_substep", lambda: one_ulp_off)
+    monkeypatch.setattr(robosuite_osc_fused, "fused_substep", lambda: one_ulp_off)
     env = make_env("tabletop/lift_can", camera_size=64, render=False)
     try:
         actions, reference = _expert_run(env, 1, 30, fast=False)

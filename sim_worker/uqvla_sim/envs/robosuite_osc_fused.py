@@ -87,3 +87,136 @@ def same_bits(a: tuple, b: tuple) -> bool:
         if x.tobytes() != y.tobytes():
             return False
     return True
+
+
+def run_kernel(arm: Any, step: Any, data: Any, current_action: np.ndarray, ctrl: np.ndarray):
+    """The fused kernel on MuJoCo's state after mj_step1, mj_jacSite and mj_fullM; writes the
+    controls into `ctrl`, returns the controller's new attributes, the robot's torques and the
+    gripper's action."""
+    c = arm.controller
+    return fused_substep()(
+        data.site_xpos,
+        data.site_xmat,
+        arm.site_id,
+        arm.jacp,
+        arm.jacr,
+        data.qpos,
+        data.qvel,
+        data.qfrc_bias,
+        arm.full_mass,
+        arm.qpos_indices,
+        arm.qvel_columns,
+        step.desired_pos,
+        step.desired_ori,
+        step.kp_pos,
+        step.kd_pos,
+        step.kp_ori,
+        step.kd_ori,
+        c.initial_joint,
+        bool(c.uncoupling),
+        arm.torque_low,
+        arm.torque_high,
+        current_action,
+        step.grip,
+        arm.grip_low,
+        arm.grip_high,
+        ctrl,
+        arm.grip_actuator_indices,
+        arm.joint_actuator_indices,
+        arm.grip_bias,
+        arm.grip_weight,
+    )
+
+
+def read_state(arm: Any, data: Any) -> tuple:
+    from uqvla_sim.envs.robosuite_osc_kernel import controller_state
+
+    return controller_state(
+        data.site_xpos,
+        data.site_xmat,
+        arm.site_id,
+        arm.jacp,
+        arm.jacr,
+        data.qpos,
+        data.qvel,
+        arm.full_mass,
+        arm.qpos_indices,
+        arm.qvel_columns,
+    )
+
+
+def apply_state(arm: Any, state: tuple) -> None:
+    c = arm.controller
+    (
+        c.ee_pos,
+        c.ee_ori_mat,
+        c.ee_pos_vel,
+        c.ee_ori_vel,
+        c.joint_pos,
+        c.joint_vel,
+        c.J_pos,
+        c.J_ori,
+        c.J_full,
+        c.mass_matrix,
+    ) = state
+    c.new_update = False  # Controller.update: set_goal and the OSC law read this state
+
+
+def push_recent(robot: Any, action: np.ndarray) -> None:
+    """SingleArm.control's policy-step bookkeeping (robosuite 1.4), line for line."""
+    from robosuite.utils import transform_utils as T
+
+    c = robot.controller
+    robot.recent_qpos.push(robot._joint_positions)
+    robot.recent_actions.push(action)
+    robot.recent_torques.push(robot.torques)
+    robot.recent_ee_forcetorques.push(np.concatenate((robot.ee_force, robot.ee_torque)))
+    robot.recent_ee_pose.push(np.concatenate((c.ee_pos, T.mat2quat(c.ee_ori_mat))))
+    robot.recent_ee_vel.push(np.concatenate((c.ee_pos_vel, c.ee_ori_vel)))
+    robot.recent_ee_vel_buffer.push(np.concatenate((c.ee_pos_vel, c.ee_ori_vel)))
+    diffs = np.vstack(
+        [
+            robot.recent_ee_acc.current,
+            robot.control_freq * np.diff(robot.recent_ee_vel_buffer.buf, axis=0),
+        ]
+    )
+    ee_acc = np.array(
+        [np.convolve(col, np.ones(10) / 10.0, mode="valid")[0] for col in diffs.transpose()]
+    )
+    robot.recent_ee_acc.push(ee_acc)
+
+
+def apply_outputs(arm: Any, out: tuple) -> None:
+    c = arm.controller
+    (
+        c.ee_pos,
+        c.ee_ori_mat,
+        c.ee_pos_vel,
+        c.ee_ori_vel,
+        c.joint_pos,
+        c.joint_vel,
+        c.J_pos,
+        c.J_ori,
+        c.J_full,
+        c.mass_matrix,
+        c.torques,
+        arm.robot.torques,
+        arm.gripper.current_action,
+    ) = out
+    c.new_update = True  # Controller.run_controller: the next substep reads the state again
+
+
+def fused_matches(arm: Any, step: Any, data: Any, action_before: np.ndarray) -> bool:
+    """Whether the kernel, run on the state numpy's path just read (the Jacobian and mass-matrix
+    buffers still hold it), gives every output and control numpy's path left, bit for bit."""
+    c = arm.controller
+    ctrl = np.array(data.ctrl)
+    try:
+        out = run_kernel(arm, step, data, action_before, ctrl)
+    except Exception:  # noqa: BLE001 - a kernel that cannot compile here is not used here
+        return False
+    reference = tuple(getattr(c, name) for name in CONTROLLER_OUTPUTS) + (
+        arm.robot.torques,
+        arm.gripper.current_action,
+    )
+    return same_bits(reference, out) and ctrl.tobytes() == np.asarray(data.ctrl).tobytes()
