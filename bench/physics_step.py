@@ -1,6 +1,7 @@
-"""Physics per control step, the three modes of `step_control` side by side in one run:
-robosuite's own `env.step`, one forward per substep (`one-forward`), and that plus the OSC
-substep without robosuite's Python (`osc`, the default). The expert's actions are replayed so
+"""Physics per control step, the four modes of `step_control` side by side in one run:
+robosuite's own `env.step`, one forward per substep (`one-forward`), that plus the OSC
+substep without robosuite's Python (`osc-numpy`), and that as one compiled kernel for the
+policy steps too (`osc`, the default). The expert's actions are replayed so
 every loop does the same work; the modes are interleaved, medians over the repeats. Also says
 whether every mode ended in robosuite's state bit for bit.
 
@@ -55,7 +56,7 @@ def main() -> None:
     if args.libero:
         tasks.append("libero_object/0")
     head = "".join(f"{m + ' ms':>16s}" for m in PHYSICS_STEPS)
-    print(f"{'task':32s}{head} {'robosuite/osc':>14s} {'one-forward/osc':>16s}  same state")
+    print(f"{'task':32s}{head} {'robosuite/osc':>14s} {'osc-numpy/osc':>14s}  same state")
     for task in tasks:
         env = make_env(task, camera_size=64, render=False)
         actions = _expert_actions(env, args.steps)
@@ -72,7 +73,7 @@ def main() -> None:
         cols = "".join(f"{med[m]:16.1f}" for m in PHYSICS_STEPS)
         print(
             f"{task:32s}{cols} {med['robosuite'] / med['osc']:14.2f}"
-            f" {med['one-forward'] / med['osc']:16.2f}  {same}"
+            f" {med['osc-numpy'] / med['osc']:14.2f}  {same}"
         )
 
 

@@ -182,7 +182,7 @@ def test_fast_control_step_equals_robosuite_step_on_libero(libero_assets):
         env.close()
 
 
-@pytest.mark.parametrize("mode", ["robosuite", "one-forward"])
+@pytest.mark.parametrize("mode", ["robosuite", "one-forward", "osc-numpy"])
 def test_every_physics_step_mode_gives_robosuites_states(monkeypatch, mode):
     env = make_env("tabletop/lift_can", camera_size=64, render=False)
     try:
@@ -191,8 +191,10 @@ def test_every_physics_step_mode_gives_robosuites_states(monkeypatch, mode):
         env.env._uqvla_fast_step = None  # decide again under this mode
         _, stepped = _expert_run(env, 3, 15, fast=True, actions=actions)
         _assert_same(reference, stepped)
-        assert env.env._uqvla_fast_step is (mode == "one-forward")
-        assert not env.env._uqvla_osc
+        assert env.env._uqvla_fast_step is (mode != "robosuite")
+        assert env.env._uqvla_osc is (mode == "osc-numpy")
+        if mode == "osc-numpy":  # the OSC substep's numpy path, never the kernel
+            assert not any(arm.fused for arm in env.env._uqvla_osc_arms)
     finally:
         env.close()
 

@@ -80,10 +80,11 @@ class _Arm:
         "joint_actuator_indices",
         "grip_low",
         "grip_high",
+        "fused_allowed",
         "fused",
     )
 
-    def __init__(self, env: Any, robot: Any) -> None:
+    def __init__(self, env: Any, robot: Any, fused: bool = True) -> None:
         from robosuite.models.grippers.panda_gripper import PandaGripper
 
         model = env.sim.model
@@ -127,7 +128,9 @@ class _Arm:
         ).reshape(-1)
         dof = len(self.grip_actuator_indices)
         self.grip_low, self.grip_high = np.full(dof, -1.0), np.full(dof, 1.0)
-        self.fused = None if self.panda_gripper and fused_substep() is not None else False
+        self.fused_allowed = fused
+        usable = fused and self.panda_gripper and fused_substep() is not None
+        self.fused = None if usable else False
 
 
 class _Step:
@@ -200,9 +203,10 @@ def _effective_pre_action(cls: type) -> Any:
     return pre_action
 
 
-def arms_of(env: Any, cached: list[_Arm] | None) -> list[_Arm]:
+def arms_of(env: Any, cached: list[_Arm] | None, fused: bool = True) -> list[_Arm]:
     """`cached` while it still describes `env`, else fresh: robosuite's `Robot.reset` loads a new
-    controller on every reset, and a hard reset builds a new sim."""
+    controller on every reset, and a hard reset builds a new sim. `fused` False keeps the arms
+    on the numpy path (a benchmark's `osc-numpy` mode)."""
     if (
         cached is not None
         and len(cached) == len(env.robots)
@@ -211,11 +215,12 @@ def arms_of(env: Any, cached: list[_Arm] | None) -> list[_Arm]:
             and a.robot is r
             and a.controller is r.controller
             and a.gripper is r.gripper
+            and a.fused_allowed == fused
             for a, r in zip(cached, env.robots, strict=True)
         )
     ):
         return cached
-    return [_Arm(env, robot) for robot in env.robots]
+    return [_Arm(env, robot, fused) for robot in env.robots]
 
 
 def osc_plan(env: Any, arms: list[_Arm], action: np.ndarray) -> list[_Step]:

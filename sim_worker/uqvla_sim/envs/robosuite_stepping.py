@@ -39,11 +39,12 @@ from uqvla_sim.envs.robosuite_osc_substep import (
 
 # Which implementation `step_control` runs; all three give the same states bit for bit, so this
 # is a benchmark switch, not a setting of a study (it changes no number). `robosuite`: its own
-# `env.step`; `one-forward`: one `mj_forward` per substep; `osc` (the default): the OSC arms'
-# substeps through `robosuite_osc_substep` as well (its compiled kernel, once checked against
-# numpy's path, for the policy step too). Read once per env, in the env's process.
+# `env.step`; `one-forward`: one `mj_forward` per substep; `osc-numpy`: the OSC arms' in-between
+# substeps through `robosuite_osc_substep`'s numpy path as well; `osc` (the default): through its
+# compiled kernel, once checked against the numpy path, for the policy steps too. Read once per
+# env, in the env's process.
 PHYSICS_STEP_ENV = "UQVLA_PHYSICS_STEP"
-PHYSICS_STEPS = ("robosuite", "one-forward", "osc")
+PHYSICS_STEPS = ("robosuite", "one-forward", "osc-numpy", "osc")
 
 
 def physics_step_mode() -> str:
@@ -92,7 +93,8 @@ def step_control(env: Any, action: np.ndarray) -> None:
         mode = physics_step_mode()
         fast = mode != "robosuite" and _supports_fast_step(env)
         env._uqvla_fast_step = fast
-        env._uqvla_osc = fast and mode == "osc" and supports_osc_substep(env)
+        env._uqvla_osc = fast and mode.startswith("osc") and supports_osc_substep(env)
+        env._uqvla_fused = mode == "osc"
     if not fast or getattr(env, "action_dim", len(action)) != len(action):
         env.step(action)
         return
@@ -103,7 +105,8 @@ def step_control(env: Any, action: np.ndarray) -> None:
     controllers = [robot.controller for robot in env.robots]
     osc_arms = None
     if env._uqvla_osc:
-        osc_arms = env._uqvla_osc_arms = arms_of(env, getattr(env, "_uqvla_osc_arms", None))
+        cached = getattr(env, "_uqvla_osc_arms", None)
+        osc_arms = env._uqvla_osc_arms = arms_of(env, cached, fused=env._uqvla_fused)
     policy_step, plan = True, None
     for _ in range(int(env.control_timestep / env.model_timestep)):
         if not all(c.new_update for c in controllers):
