@@ -147,18 +147,8 @@ def read_state(arm: Any, data: Any) -> tuple:
 
 def apply_state(arm: Any, state: tuple) -> None:
     c = arm.controller
-    (
-        c.ee_pos,
-        c.ee_ori_mat,
-        c.ee_pos_vel,
-        c.ee_ori_vel,
-        c.joint_pos,
-        c.joint_vel,
-        c.J_pos,
-        c.J_ori,
-        c.J_full,
-        c.mass_matrix,
-    ) = state
+    for name, value in zip(CONTROLLER_OUTPUTS[:-1], state, strict=True):  # all but the torques
+        setattr(c, name, value)
     c.new_update = False  # Controller.update: set_goal and the OSC law read this state
 
 
@@ -188,21 +178,9 @@ def push_recent(robot: Any, action: np.ndarray) -> None:
 
 def apply_outputs(arm: Any, out: tuple) -> None:
     c = arm.controller
-    (
-        c.ee_pos,
-        c.ee_ori_mat,
-        c.ee_pos_vel,
-        c.ee_ori_vel,
-        c.joint_pos,
-        c.joint_vel,
-        c.J_pos,
-        c.J_ori,
-        c.J_full,
-        c.mass_matrix,
-        c.torques,
-        arm.robot.torques,
-        arm.gripper.current_action,
-    ) = out
+    for name, value in zip(CONTROLLER_OUTPUTS, out, strict=False):
+        setattr(c, name, value)
+    arm.robot.torques, arm.gripper.current_action = out[len(CONTROLLER_OUTPUTS) :]
     c.new_update = True  # Controller.run_controller: the next substep reads the state again
 
 

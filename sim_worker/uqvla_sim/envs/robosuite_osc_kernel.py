@@ -108,10 +108,11 @@ def kernel(
     """One in-between substep's controller update, OSC law, clips and controls (written into
     ``ctrl``), given MuJoCo's state after ``mj_step1``, ``mj_jacSite`` (``jacp``, ``jacr``) and
     ``mj_fullM`` (``full_mass``)."""
+    state = controller_state(
+        site_xpos, site_xmat, sid, jacp, jacr, qpos, qvel, full_mass, qpos_index, qvel_index
+    )
     ee_pos, ee_ori_mat, ee_pos_vel, ee_ori_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass = (
-        controller_state(
-            site_xpos, site_xmat, sid, jacp, jacr, qpos, qvel, full_mass, qpos_index, qvel_index
-        )
+        state
     )
     n = qvel_index.shape[0]
     # OperationalSpaceController.run_controller, term for term
@@ -141,18 +142,4 @@ def kernel(
         ctrl[grip_actuators[i]] = grip_bias[i] + grip_weight[i] * action[i]
     for i in range(joint_actuators.shape[0]):
         ctrl[joint_actuators[i]] = robot_torques[i]
-    return (
-        ee_pos,
-        ee_ori_mat,
-        ee_pos_vel,
-        ee_ori_vel,
-        joint_pos,
-        joint_vel,
-        j_pos,
-        j_ori,
-        j_full,
-        mass,
-        torques,
-        robot_torques,
-        action,
-    )
+    return state + (torques, robot_torques, action)
