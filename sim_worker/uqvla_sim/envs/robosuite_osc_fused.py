@@ -95,17 +95,8 @@ def run_kernel(arm: Any, step: Any, data: Any, current_action: np.ndarray, ctrl:
     gripper's action."""
     c = arm.controller
     return fused_substep()(
-        data.site_xpos,
-        data.site_xmat,
-        arm.site_id,
-        arm.jacp,
-        arm.jacr,
-        data.qpos,
-        data.qvel,
+        *_state_inputs(arm, data),
         data.qfrc_bias,
-        arm.full_mass,
-        arm.qpos_indices,
-        arm.qvel_columns,
         step.desired_pos,
         step.desired_ori,
         step.kp_pos,
@@ -129,9 +120,15 @@ def run_kernel(arm: Any, step: Any, data: Any, current_action: np.ndarray, ctrl:
 
 
 def read_state(arm: Any, data: Any) -> tuple:
+    """The controller's state (`Controller.update()` after its forward), compiled."""
     from uqvla_sim.envs.robosuite_osc_kernel import controller_state
 
-    return controller_state(
+    return controller_state(*_state_inputs(arm, data))
+
+
+def _state_inputs(arm: Any, data: Any) -> tuple:
+    """What the controller's state is computed from, in the kernels' argument order."""
+    return (
         data.site_xpos,
         data.site_xmat,
         arm.site_id,
