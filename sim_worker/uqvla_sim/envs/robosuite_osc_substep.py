@@ -223,12 +223,23 @@ def arms_of(env: Any, cached: list[_Arm] | None, fused: bool = True) -> list[_Ar
     return [_Arm(env, robot, fused) for robot in env.robots]
 
 
-def osc_plan(env: Any, arms: list[_Arm], action: np.ndarray) -> list[_Step]:
-    """Per arm, what the in-between substeps of this control step share (after its policy step)."""
+def _check_action_dim(env: Any, action: np.ndarray) -> None:
+    """RobotEnv._pre_action's check, with its message."""
     if len(action) != env.action_dim:
         raise AssertionError(
             f"environment got invalid action dimension -- expected {env.action_dim}, got {len(action)}"
         )
+
+
+def _jacobians_and_mass(arm: _Arm, model: Any, data: Any) -> None:
+    """Fill the arm's Jacobian and mass-matrix buffers from MuJoCo's current state."""
+    mujoco.mj_jacSite(model, data, arm.jacp, arm.jacr, arm.site_id)
+    mujoco.mj_fullM(model, arm.full_mass, data.qM)
+
+
+def osc_plan(env: Any, arms: list[_Arm], action: np.ndarray) -> list[_Step]:
+    """Per arm, what the in-between substeps of this control step share (after its policy step)."""
+    _check_action_dim(env, action)
     plan, cutoff = [], 0
     for arm in arms:
         plan.append(_Step(arm, action[cutoff : cutoff + arm.action_dim]))
@@ -243,8 +254,7 @@ def osc_pre_action(env: Any, arms: list[_Arm], plan: list[_Step]) -> None:
     for arm, step in zip(arms, plan, strict=True):
         if arm.fused and arm.controller.new_update:
             mujoco.mj_step1(model, data)
-            mujoco.mj_jacSite(model, data, arm.jacp, arm.jacr, arm.site_id)
-            mujoco.mj_fullM(model, arm.full_mass, data.qM)
+            _jacobians_and_mass(arm, model, data)
             apply_outputs(arm, run_kernel(arm, step, data, arm.gripper.current_action, data.ctrl))
             continue
         checking = arm.fused is None and arm.controller.new_update
@@ -278,10 +288,7 @@ def osc_policy_step(env: Any, arms: list[_Arm], action: np.ndarray) -> list[_Ste
     """
     if not all(arm.fused and arm.controller.new_update for arm in arms):
         return None
-    if len(action) != env.action_dim:
-        raise AssertionError(
-            f"environment got invalid action dimension -- expected {env.action_dim}, got {len(action)}"
-        )
+    _check_action_dim(env, action)
     model, data = env.sim.model._model, env.sim.data._data
     plan, cutoff = [], 0
     for arm in arms:
@@ -289,8 +296,7 @@ def osc_policy_step(env: Any, arms: list[_Arm], action: np.ndarray) -> list[_Ste
         robot_action = action[cutoff : cutoff + arm.action_dim]
         cutoff += arm.action_dim
         mujoco.mj_forward(model, data)
-        mujoco.mj_jacSite(model, data, arm.jacp, arm.jacr, arm.site_id)
-        mujoco.mj_fullM(model, arm.full_mass, data.qM)
+        _jacobians_and_mass(arm, model, data)
         apply_state(arm, read_state(arm, data))
         c.set_goal(robot_action[: arm.control_dim])
         step = _Step(arm, robot_action)
